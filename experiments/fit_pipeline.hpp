@@ -15,6 +15,7 @@
 #include <optional>
 #include <string>
 
+#include "experiments/certificate.hpp"
 #include "experiments/fit_config.hpp"
 #include "problems/demonstrations.hpp"
 #include "problems/model.hpp"
@@ -28,6 +29,9 @@ struct FitOutcome {
   std::optional<SolverSummary> warm_start;  // the ridge warm start, when run
   SolverSummary summary;                    // the configured solver
   double total_seconds = 0.0;               // data loading to fitted model
+  // The fitted model's stability certificate (config key certify, default
+  // true; empty when off).
+  std::optional<Certificate> certificate;
 };
 
 std::unique_ptr<VectorField> MakeField(const FitConfig& config, const DemonstrationSet& demos);

@@ -8,4 +8,5 @@ apt-get install -y --no-install-recommends \
   build-essential cmake pkg-config git ca-certificates \
   libeigen3-dev libceres-dev libsuitesparse-dev libsundials-dev \
   libmatio-dev libgtest-dev libgmock-dev libbenchmark-dev \
-  nlohmann-json3-dev libcli11-dev libtomlplusplus-dev python3
+  nlohmann-json3-dev libcli11-dev libtomlplusplus-dev python3 \
+  libcairo2-dev libxml2-dev libpng-dev
