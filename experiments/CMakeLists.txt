@@ -5,6 +5,9 @@ add_library(diffeoflow_experiments STATIC ${DIFFEOFLOW_EXPERIMENTS_SOURCES})
 add_library(diffeoflow::experiments ALIAS diffeoflow_experiments)
 target_link_libraries(diffeoflow_experiments
   PUBLIC diffeoflow::solvers CLI11::CLI11 nlohmann_json::nlohmann_json tomlplusplus::tomlplusplus)
+# Figures (figures.cpp) draw through cairo to SVG and PNG surfaces.
+pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
+target_link_libraries(diffeoflow_experiments PRIVATE PkgConfig::CAIRO)
 
 add_executable(diffeoflow main.cpp)
 target_link_libraries(diffeoflow PRIVATE diffeoflow::experiments)

@@ -1,5 +1,6 @@
 #include "experiments/certificate.hpp"
 
+#include <Eigen/Eigenvalues>
 #include <Eigen/LU>
 #include <Eigen/SVD>
 #include <atomic>
@@ -15,16 +16,28 @@
 #include "problems/igk_field.hpp"
 #include "problems/learned_system.hpp"
 #include "problems/mlp_field.hpp"
+#include "problems/natural_gradient_system.hpp"
 #include "problems/rff_field.hpp"
 
 namespace diffeoflow {
 namespace {
 
-enum class RolloutStatus { kReached, kNotReached, kStuck, kDiverged };
-
 // A rollout beyond this distance from the goal is counted as diverged: no
 // stable model sends a point of the (normalised) box that far.
 constexpr double kDivergenceDistance = 1e6;
+
+// Continuation constants (certificate.hpp, section 3). Time steps are in
+// units of 1 / lambda_max, the fastest latent decay.
+constexpr double kInitialStep = 0.01;
+constexpr double kMinimumStep = 1e-9;
+constexpr int kMaxAttempts = 20000;
+constexpr int kMaxCorrections = 12;
+constexpr double kNewtonTolerance = 1e-11;     // at the horizon
+constexpr double kPathTolerance = 1e-6;        // at the points before it
+constexpr int kFastCorrections = 3;            // grow the step after at most this many
+constexpr double kGrowth = 1.5;
+constexpr double kMaxFirstCorrection = 0.2;
+constexpr double kMaxContraction = 0.5;
 
 std::string FormatPoint(const Eigen::VectorXd& x) {
   std::ostringstream out;
@@ -54,14 +67,20 @@ nlohmann::json VectorToJson(const Eigen::VectorXd& v) {
   return out;
 }
 
-// Per-thread state of the grid check: the system and the RK4 stage buffers,
-// made once per thread so that the per-point loop does not allocate (for
-// euler/rk4 models).
+// Per-thread state of the grid check: the system, the RK4 stage buffers and
+// the continuation buffers, made once per thread so that the per-point loop
+// does not allocate (for euler/rk4 models).
 struct GridWorker {
   explicit GridWorker(const Model& model)
       : system(CopyModel(model)),
         d(system.Dim()),
-        x(d), s(d), k1(d), k2(d), k3(d), k4(d), z(d), J(d, d), lu(d) {}
+        x(d), s(d), k1(d), k2(d), k3(d), k4(d), z(d), J(d, d), lu(d),
+        x_prev(d), z_prev(d), J_prev(d, d), target(d), w0(d), decay(d), residual(d), step(d),
+        e(d), tangent(d), tangent_prev(d) {
+    const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(system.model().latent.A());
+    Q = eigen.eigenvectors();
+    lambda = eigen.eigenvalues();
+  }
 
   double Determinant() {
     if (d == 2) return J(0, 0) * J(1, 1) - J(0, 1) * J(1, 0);
@@ -69,11 +88,37 @@ struct GridWorker {
     return lu.determinant();
   }
 
+  // step = J^-1 rhs; false when J is singular (the same criterion as f).
+  bool Solve(const Eigen::VectorXd& rhs, double* det_out) {
+    if (d == 2) {
+      const double det = J(0, 0) * J(1, 1) - J(0, 1) * J(1, 0);
+      *det_out = det;
+      if (IsSingularJacobian(J, det)) return false;
+      step[0] = (J(1, 1) * rhs[0] - J(0, 1) * rhs[1]) / det;
+      step[1] = (-J(1, 0) * rhs[0] + J(0, 0) * rhs[1]) / det;
+      return true;
+    }
+    lu.compute(J);
+    *det_out = lu.determinant();
+    if (IsSingularJacobian(J, *det_out)) return false;
+    step.noalias() = lu.solve(rhs);
+    return true;
+  }
+
   LearnedSystem system;
   int d;
   Eigen::VectorXd x, s, k1, k2, k3, k4, z;
   Eigen::MatrixXd J;
   Eigen::PartialPivLU<Eigen::MatrixXd> lu;
+  // Continuation: the last accepted point (x_prev, z_prev = d(x_prev),
+  // J_prev), the latent target z(t), Q^T (d(x0) - z*) and the spectrum of A.
+  Eigen::VectorXd x_prev, z_prev;
+  Eigen::MatrixXd J_prev;
+  Eigen::VectorXd target, w0, decay, residual, step, e;
+  // xdot at the last two accepted points, for the predictor.
+  Eigen::VectorXd tangent, tangent_prev;
+  Eigen::MatrixXd Q;
+  Eigen::VectorXd lambda;
 };
 
 struct PointResult {
@@ -81,44 +126,204 @@ struct PointResult {
   RolloutStatus status = RolloutStatus::kNotReached;
   double end_distance = std::numeric_limits<double>::quiet_NaN();
   double end_speed = std::numeric_limits<double>::quiet_NaN();
+  double time = 0.0;
+  int evaluations = 0;
 };
 
-void CheckPoint(const CertificateOptions& options, const Eigen::VectorXd& goal, GridWorker& w,
-                const Eigen::VectorXd& x0, PointResult* result, double* x_end) {
+bool UseContinuation(const CertificateOptions& options, const std::string& integrator) {
+  if (options.rollout == "continuation") return true;
+  if (options.rollout == "rk4") return false;
+  return integrator != "cvodes";
+}
+
+// Newton on d(x) = w.target from (w.x, w.z, w.J) = the last accepted point;
+// leaves the iterate in w.x, w.z = d(w.x), w.J. True when it converged under
+// the contraction tests of section 3. *corrections counts the Newton steps
+// (one d(x) query each), *det the det J at the converged point;
+// *first_correction is set when the first correction alone is too long.
+bool NewtonOnBranch(GridWorker& w, double relative_tolerance, int* corrections, double* det,
+                    double* first_correction) {
+  const double tolerance = relative_tolerance * std::max(1.0, w.target.cwiseAbs().maxCoeff());
+  double previous = std::numeric_limits<double>::infinity();
+  *corrections = 0;
+  for (;;) {
+    w.residual = w.z - w.target;
+    const double residual = w.residual.cwiseAbs().maxCoeff();
+    if (!std::isfinite(residual)) return false;
+    // det of the J the iterate carries: at convergence that is J(x(t_k)).
+    if (!w.Solve(w.residual, det)) return false;
+    if (residual <= tolerance) return true;
+    if (*corrections == kMaxCorrections) return false;
+    const double size = w.step.norm();
+    if (!std::isfinite(size)) return false;
+    if (*corrections == 0 && size > kMaxFirstCorrection) {
+      *first_correction = size;
+      return false;
+    }
+    if (*corrections > 0 && size > kMaxContraction * previous) return false;
+    previous = size;
+    w.x -= w.step;
+    w.system.Map(w.x.data(), w.z.data(), w.J.data());
+    ++*corrections;
+  }
+}
+
+// The continuation rollout of section 3 from w.x, where w.z = d(w.x) and w.J
+// are already evaluated; the end point is left in w.x (and w.z, w.J).
+void ContinuationRollout(const CertificateOptions& options, const Eigen::VectorXd& goal,
+                         GridWorker& w, PointResult* result) {
+  const Eigen::VectorXd& z_star = w.system.LatentGoal();
+  const double lambda_max = w.lambda.maxCoeff();
+  const double stop_distance = options.early_stop_fraction * options.goal_tolerance;
+  w.e = w.z - z_star;
+  w.w0.noalias() = w.Q.transpose() * w.e;
+  double det0 = 0.0;
+  if (!w.Solve(w.e, &det0)) {
+    result->status = RolloutStatus::kStuck;
+    return;
+  }
+  const bool positive = det0 > 0.0;
+  // xdot(0) = J^-1 zdot = -J^-1 A e; Solve left J^-1 e in w.step.
+  w.e.noalias() = w.system.model().latent.A() * (w.z - z_star);
+  w.Solve(w.e, &det0);
+  w.tangent = -w.step;
+  double last_dt = 0.0;  // time between the last two accepted points (0: none yet)
+  double t = 0.0;
+  double dt = kInitialStep / lambda_max;
+  int attempts = 0;
+  bool rejected = false;
+  result->status = RolloutStatus::kNotReached;
+  while (t < options.horizon) {
+    const double distance = (w.x - goal).norm();
+    if (distance <= stop_distance) break;
+    if (!std::isfinite(distance) || distance > kDivergenceDistance) {
+      result->status = RolloutStatus::kDiverged;
+      break;
+    }
+    if (dt < kMinimumStep / lambda_max || ++attempts > kMaxAttempts) {
+      result->status = RolloutStatus::kStuck;
+      break;
+    }
+    const double t_next = std::min(options.horizon, t + dt);
+    w.decay = (-t_next * w.lambda.array()).exp().matrix().cwiseProduct(w.w0);
+    w.target = z_star;
+    w.target.noalias() += w.Q * w.decay;
+    w.x_prev = w.x;
+    w.z_prev = w.z;
+    w.J_prev = w.J;
+    int corrections = 0;
+    double det = 0.0, first_correction = 0.0;
+    bool accepted = false;
+    // Predictor: the Taylor step x + h xdot + h^2/2 xddot, xddot by the
+    // difference of the last two tangents (plain tangent step at first).
+    const double h = t_next - t;
+    w.step = h * w.tangent;
+    if (last_dt > 0.0) w.step += (0.5 * h * h / last_dt) * (w.tangent - w.tangent_prev);
+    const double predicted = w.step.norm();
+    if (!(predicted <= kMaxFirstCorrection)) {
+      first_correction = predicted;  // rejected below without a query
+    } else try {
+      w.x += w.step;
+      w.system.Map(w.x.data(), w.z.data(), w.J.data());
+      ++result->evaluations;
+      // The points before the horizon only carry the path, and each Newton
+      // solve aims at z(t_k) itself, so their errors do not accumulate: a
+      // looser tolerance there saves a correction per step.
+      const double tolerance = t_next == options.horizon ? kNewtonTolerance : kPathTolerance;
+      accepted = NewtonOnBranch(w, tolerance, &corrections, &det, &first_correction) &&
+                 (det > 0.0) == positive;
+    } catch (const NumericalError&) {
+      accepted = false;  // the flow failed at a Newton iterate
+    }
+    result->evaluations += corrections;
+    if (accepted) {
+      // The new tangent -J^-1 A (z(t) - z*) at the accepted point.
+      w.e.noalias() = w.system.model().latent.A() * (w.target - z_star);
+      double unused = 0.0;
+      w.tangent_prev = w.tangent;
+      if (w.Solve(w.e, &unused)) {
+        w.tangent = -w.step;
+        last_dt = h;
+      } else {
+        last_dt = 0.0;
+      }
+      t = t_next;
+      // No growth right after a rejection: the step would just be rejected
+      // again (the usual step-size control rule).
+      if (corrections <= kFastCorrections && !rejected) dt *= kGrowth;
+      rejected = false;
+    } else {
+      w.x = w.x_prev;
+      w.z = w.z_prev;
+      w.J = w.J_prev;
+      // A too-long first correction J^-1 (z(t_k) - z(t_{k-1})) scales about
+      // linearly with the step: aim at 0.8 of the cap (a factor < 0.8);
+      // otherwise halve.
+      dt *= first_correction > 0.0 ? 0.8 * kMaxFirstCorrection / first_correction : 0.5;
+      rejected = true;
+    }
+  }
+  result->time = t;
+}
+
+// f at w.x from the w.z, w.J that go with it; NaN where J is singular.
+double SpeedAtCurrentPoint(GridWorker& w) {
+  w.e.noalias() = w.system.model().latent.A() * (w.z - w.system.LatentGoal());
+  double det = 0.0;
+  if (!w.Solve(w.e, &det)) return std::numeric_limits<double>::quiet_NaN();
+  return w.step.norm();
+}
+
+void CheckPoint(const CertificateOptions& options, bool continuation, const Eigen::VectorXd& goal,
+                GridWorker& w, const Eigen::VectorXd& x0, PointResult* result, double* x_end) {
   LearnedSystem& system = w.system;
+  Eigen::VectorXd& x = w.x;
+  x = x0;
+  bool mapped = false;
   try {
     system.Map(x0.data(), w.z.data(), w.J.data());
     result->det = w.Determinant();
+    mapped = true;
   } catch (const NumericalError&) {
     // The flow itself failed (cvodes): det stays NaN, which fails the check.
   }
-
-  const int num_steps = static_cast<int>(std::ceil(options.horizon / options.dt - 1e-9));
-  const double h = options.horizon / num_steps;
-  const double stop_distance = options.early_stop_fraction * options.goal_tolerance;
-  Eigen::VectorXd& x = w.x;
-  x = x0;
+  result->evaluations = 1;
   result->status = RolloutStatus::kNotReached;
-  try {
-    for (int step = 0; step < num_steps; ++step) {
-      const double distance = (x - goal).norm();
-      if (distance <= stop_distance) break;
-      if (!std::isfinite(distance) || distance > kDivergenceDistance) {
-        result->status = RolloutStatus::kDiverged;
-        break;
-      }
-      system.Velocity(x.data(), w.k1.data());
-      w.s = x + 0.5 * h * w.k1;
-      system.Velocity(w.s.data(), w.k2.data());
-      w.s = x + 0.5 * h * w.k2;
-      system.Velocity(w.s.data(), w.k3.data());
-      w.s = x + h * w.k3;
-      system.Velocity(w.s.data(), w.k4.data());
-      x += (h / 6.0) * (w.k1 + 2.0 * w.k2 + 2.0 * w.k3 + w.k4);
+
+  if (continuation) {
+    if (mapped) {
+      ContinuationRollout(options, goal, w, result);
+    } else {
+      result->status = RolloutStatus::kStuck;
     }
-  } catch (const NumericalError&) {
-    // f is undefined where J is singular: the system cannot move on.
-    result->status = RolloutStatus::kStuck;
+  } else {
+    const int num_steps = static_cast<int>(std::ceil(options.horizon / options.dt - 1e-9));
+    const double h = options.horizon / num_steps;
+    const double stop_distance = options.early_stop_fraction * options.goal_tolerance;
+    int step = 0;
+    try {
+      for (; step < num_steps; ++step) {
+        const double distance = (x - goal).norm();
+        if (distance <= stop_distance) break;
+        if (!std::isfinite(distance) || distance > kDivergenceDistance) {
+          result->status = RolloutStatus::kDiverged;
+          break;
+        }
+        system.Velocity(x.data(), w.k1.data());
+        w.s = x + 0.5 * h * w.k1;
+        system.Velocity(w.s.data(), w.k2.data());
+        w.s = x + 0.5 * h * w.k2;
+        system.Velocity(w.s.data(), w.k3.data());
+        w.s = x + h * w.k3;
+        system.Velocity(w.s.data(), w.k4.data());
+        x += (h / 6.0) * (w.k1 + 2.0 * w.k2 + 2.0 * w.k3 + w.k4);
+        result->evaluations += 4;
+      }
+    } catch (const NumericalError&) {
+      // f is undefined where J is singular: the system cannot move on.
+      result->status = RolloutStatus::kStuck;
+    }
+    result->time = step * h;
   }
   result->end_distance = (x - goal).norm();
   if (result->status == RolloutStatus::kNotReached) {
@@ -126,9 +331,12 @@ void CheckPoint(const CertificateOptions& options, const Eigen::VectorXd& goal, 
       result->status = RolloutStatus::kDiverged;
     } else if (result->end_distance <= options.goal_tolerance) {
       result->status = RolloutStatus::kReached;
+    } else if (continuation) {
+      result->end_speed = SpeedAtCurrentPoint(w);
     } else {
       try {
         system.Velocity(x.data(), w.k1.data());
+        ++result->evaluations;
         result->end_speed = w.k1.norm();
       } catch (const NumericalError&) {
         result->status = RolloutStatus::kStuck;
@@ -156,6 +364,9 @@ bool CertificateOptions::IsValid(std::string* error) const {
   if (!(attractor_speed > 0.0)) return fail("attractor_speed must be > 0");
   if (!(attractor_radius > 0.0)) return fail("attractor_radius must be > 0");
   if (threads < 1) return fail("threads must be >= 1");
+  if (rollout != "auto" && rollout != "continuation" && rollout != "rk4") {
+    return fail("rollout must be auto, continuation or rk4 (got '" + rollout + "')");
+  }
   return true;
 }
 
@@ -175,6 +386,9 @@ nlohmann::json ToJson(const Certificate& c) {
   return {{"verdict", c.verdict},
           {"verdict_line", c.VerdictLine()},
           {"integrator", c.integrator},
+          {"field", c.field},
+          {"rollout", c.rollout},
+          {"rollout_evaluations", c.rollout_evaluations},
           {"lipschitz_bound", OptionalToJson(c.lipschitz_bound)},
           {"step_bound", OptionalToJson(c.step_bound)},
           {"bound_holds", c.bound_holds},
@@ -190,6 +404,39 @@ nlohmann::json ToJson(const Certificate& c) {
           {"box_lower", VectorToJson(c.box_lower)},
           {"box_upper", VectorToJson(c.box_upper)},
           {"explanation", c.explanation}};
+}
+
+nlohmann::json ToJson(const CertificateOptions& o) {
+  // threads is left out: the result does not depend on it.
+  return {{"box_scale", o.box_scale},
+          {"resolution", o.resolution},
+          {"goal_tolerance", o.goal_tolerance},
+          {"horizon", o.horizon},
+          {"dt", o.dt},
+          {"early_stop_fraction", o.early_stop_fraction},
+          {"attractor_speed", o.attractor_speed},
+          {"attractor_radius", o.attractor_radius},
+          {"rollout", o.rollout}};
+}
+
+std::string FormatCertificateReport(const Certificate& c) {
+  auto optional = [](const std::optional<double>& value) {
+    return value ? FormatNumber(*value) : std::string("none");
+  };
+  std::ostringstream out;
+  out << c.VerdictLine() << "\n"
+      << "field " << c.field << ", integrator " << c.integrator << ", rollouts by " << c.rollout
+      << "\n"
+      << "lipschitz bound: " << optional(c.lipschitz_bound)
+      << ", step bound h Lip(Psi): " << optional(c.step_bound)
+      << ", bound holds: " << (c.bound_holds ? "yes" : "no") << "\n"
+      << "min det J: " << FormatNumber(c.min_det_J) << " at " << FormatPoint(c.worst_point) << "\n"
+      << "fraction of rollouts reaching the goal: " << FormatNumber(c.fraction_reaching_goal)
+      << " (" << c.grid_points << " grid points, " << c.stuck_rollouts << " stuck, "
+      << c.diverged_rollouts << " diverged)\n"
+      << "spurious attractors: " << c.spurious_attractors << "\n"
+      << c.explanation << "\n";
+  return out.str();
 }
 
 std::optional<double> FieldLipschitzBound(const VectorField& field) {
@@ -243,6 +490,64 @@ double StepContraction(const std::string& scheme, double h, double L) {
   return h * lip_psi;
 }
 
+std::optional<int> SmallestCertifiedSteps(const VectorField& field, const std::string& scheme,
+                                          double horizon, int max_steps) {
+  if (scheme != "euler" && scheme != "rk4") {
+    throw InputError("SmallestCertifiedSteps: no step bound for the integrator '" + scheme + "'");
+  }
+  if (!(horizon > 0.0) || !std::isfinite(horizon)) {
+    throw InputError("SmallestCertifiedSteps: the horizon must be > 0 and finite (got " +
+                     FormatNumber(horizon) + ")");
+  }
+  if (max_steps < 1) {
+    throw InputError("SmallestCertifiedSteps: max_steps must be >= 1 (got " +
+                     std::to_string(max_steps) + ")");
+  }
+  const std::optional<double> L = FieldLipschitzBound(field);
+  if (!L) return std::nullopt;
+  auto certifies = [&](int K) { return StepContraction(scheme, horizon / K, *L) < 1.0; };
+  if (!certifies(max_steps)) return std::nullopt;
+  // q(T / K) decreases in K (section 5): keep certifies(hi) and, with K = 0
+  // as the sentinel, !certifies(lo); bisect to hi = lo + 1.
+  int lo = 0, hi = max_steps;
+  while (hi - lo > 1) {
+    const int mid = lo + (hi - lo) / 2;
+    (certifies(mid) ? hi : lo) = mid;
+  }
+  return hi;
+}
+
+RolloutResult CertificateRollout(const Model& model, const Eigen::VectorXd& x0,
+                                 const CertificateOptions& options) {
+  std::string error;
+  if (!options.IsValid(&error)) throw InputError("certificate options: " + error);
+  if (x0.size() != model.goal.size()) {
+    throw InputError("certificate rollout: x0 needs " + std::to_string(model.goal.size()) +
+                     " entries");
+  }
+  GridWorker worker(model);
+  PointResult point;
+  RolloutResult result;
+  result.x.resize(x0.size());
+  CheckPoint(options, UseContinuation(options, model.flow.integrator), model.goal, worker, x0,
+             &point, result.x.data());
+  result.status = point.status;
+  result.time = point.time;
+  result.evaluations = point.evaluations;
+  result.end_speed = point.end_speed;
+  return result;
+}
+
+const char* ToString(RolloutStatus status) {
+  switch (status) {
+    case RolloutStatus::kReached: return "reached";
+    case RolloutStatus::kNotReached: return "not_reached";
+    case RolloutStatus::kStuck: return "stuck";
+    case RolloutStatus::kDiverged: return "diverged";
+  }
+  return "unknown";
+}
+
 Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
                          const Eigen::VectorXd& box_upper, const CertificateOptions& options) {
   std::string error;
@@ -257,6 +562,9 @@ Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
 
   Certificate c;
   c.integrator = model.flow.integrator;
+  c.field = model.field->Name();
+  const bool continuation = UseContinuation(options, c.integrator);
+  c.rollout = continuation ? "continuation" : "rk4";
   c.lipschitz_bound = FieldLipschitzBound(*model.field);
   std::ostringstream why;
   if (!c.lipschitz_bound) {
@@ -309,7 +617,7 @@ Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
     Eigen::VectorXd x0(d);
     for (int p = next++; p < n; p = next++) {
       x0 = points.col(p);
-      CheckPoint(options, model.goal, worker, x0, &results[p], ends.col(p).data());
+      CheckPoint(options, continuation, model.goal, worker, x0, &results[p], ends.col(p).data());
     }
   });
 
@@ -318,6 +626,7 @@ Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
   std::vector<int> cluster_leaders;
   for (int p = 0; p < n; ++p) {
     const PointResult& r = results[p];
+    c.rollout_evaluations += r.evaluations;
     const double worst_det = results[worst].det;
     if (std::isnan(r.det) ? !std::isnan(worst_det) : r.det < worst_det) worst = p;
     switch (r.status) {
@@ -361,7 +670,7 @@ Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
   why << "; grid " << options.resolution << "^" << d << " on " << FormatPoint(c.box_lower)
       << " - " << FormatPoint(c.box_upper) << ": min det J = " << FormatNumber(c.min_det_J)
       << " at " << FormatPoint(c.worst_point) << "; " << reached << " of " << n
-      << " rollouts reach the goal";
+      << " rollouts reach the goal (" << c.rollout << ")";
   if (!rollouts_ok) {
     why << " (" << c.stuck_rollouts << " stuck on a fold, " << c.diverged_rollouts
         << " diverged, " << c.spurious_attractors << " spurious attractor(s), " << moving
@@ -384,6 +693,13 @@ Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
   }
   c.explanation = why.str();
   return c;
+}
+
+Certificate CertifyModel(const Model& model, const CertificateOptions& options) {
+  // LASA data are normalised to [-0.5, 0.5]^d: that is the data box.
+  const int d = static_cast<int>(model.goal.size());
+  return CertifyModel(model, Eigen::VectorXd::Constant(d, -0.5), Eigen::VectorXd::Constant(d, 0.5),
+                      options);
 }
 
 }  // namespace diffeoflow

@@ -47,8 +47,8 @@
 //    its centre (LASA data are normalised to [-0.5, 0.5]^d, the default data
 //    box), resolution^d points, coordinate 0 varying fastest. At each point:
 //    det J(x) (min and the argmin: worst_point), and a rollout of
-//    xdot = f(x) (LearnedSystem) by classical RK4 with step dt up to
-//    horizon (A = I gives |z - z*| ~ exp(-t)). A rollout
+//    xdot = f(x) = -J(x)^-1 A (d(x) - z*) (LearnedSystem) up to horizon.
+//    A rollout
 //      - reaches when |x - x*| <= goal_tolerance at its end; it is stopped
 //        early once |x - x*| <= early_stop_fraction * goal_tolerance (near a
 //        goal where J(x*) is nonsingular f ~ -J^-1 A J (x - x*), an
@@ -60,6 +60,57 @@
 //    joins the first cluster whose first member lies within attractor_radius,
 //    else starts one): spurious_attractors is the number of clusters.
 //
+//    Two ways to compute a rollout (CertificateOptions::rollout):
+//    "rk4": classical RK4 on f with step dt, 4 f queries a step (each a flow
+//    evaluation with J). "continuation": the exact trajectory without
+//    integrating f. Along a solution, d/dt d(x(t)) = J xdot = -A (d - z*),
+//    so as long as J(x(t)) stays nonsingular
+//      d(x(t)) = z(t) := z* + exp(-A t) (d(x0) - z*)
+//    (exp(-A t) = Q diag(exp(-lambda t)) Q^T, A = Q diag(lambda) Q^T), i.e.
+//    x(t) is the branch through x0 of the preimages of the latent segment
+//    z(t). It is followed by predictor-corrector continuation over a time
+//    grid t_0 = 0 < t_1 < ...: the predictor is the Taylor step
+//      x_p = x_k + h xdot_k + h^2 / (2 h_prev) (xdot_k - xdot_{k-1}),
+//      xdot_k = -J(x_k)^-1 A (z(t_k) - z*)   (the tangent, exact on the path)
+//    (h = t_{k+1} - t_k, h_prev = t_k - t_{k-1}; the first step drops the
+//    second-order term), the corrector Newton on d(x) = z(t_{k+1}) from x_p:
+//      x <- x - J(x)^-1 (d(x) - z(t_{k+1}))
+//    to max_a |d(x) - z|_a <= tol max(1, max_a |z|_a), tol = 1e-11 at the
+//    horizon and 1e-6 at the points before it (each corrector aims at
+//    z(t_{k+1}) itself, so path errors do not accumulate; they only move the
+//    start of the next corrector). A step is accepted only if
+//      - |x_p - x_k| and the first correction are at most 0.2 (normalised
+//        units), and every later correction is at most 1/2 of the one before
+//        (Newton contracts: under an affine-covariant Lipschitz condition the
+//        start then lies in the Newton-Kantorovich ball, whose unique root
+//        is the branch point x(t_{k+1}), as x_p is within O(h^2 (h + h_prev))
+//        of it, so
+//        the iteration does not jump to another preimage); at most 12
+//        corrections;
+//      - det J(x(t_{k+1})) has the sign of det J(x0) and J is not singular
+//        (IsSingularJacobian): a sign change means the path crossed a fold,
+//        where the exact trajectory would have stopped (f blows up).
+//    Otherwise h is halved (or scaled to 0.8 of the 0.2 cap when that
+//    failed); after an accepted step with at most 3 corrections that did not
+//    follow a rejection it grows by 1.5, so the time grid becomes geometric
+//    where the latent error exp(-t) decays smoothly. The first step is
+//    0.01 / lambda_max. When the step falls below 1e-9 / lambda_max, or after
+//    20000 attempts, the
+//    rollout is stuck: continuation cannot proceed, i.e. the branch turns
+//    back at a fold of d (J singular on the way; the tests check that the
+//    stuck end points have sigma_min(J) / sigma_max(J) < 1e-3). The end point is the
+//    preimage of z(horizon) on the branch (or the early-stop point); it
+//    reaches iff it is within goal_tolerance of x*. A non-reaching end point
+//    is a near-root of d(x) = z*, i.e. (up to |exp(-A horizon)|) another
+//    equilibrium of f: a spurious attractor, clustered as above.
+//    Relative to "rk4" this checks the same properties of the true
+//    trajectory, without RK4's truncation error (which near a fold, where f
+//    is large, can step over the fold instead of stopping).
+//    "auto" (default) uses continuation for euler/rk4 models and rk4 for
+//    cvodes models: their d is the true flow only to the integrator's
+//    tolerance, too coarse for the 1e-11 Newton test, and each query
+//    allocates.
+//
 // 4. Verdict:
 //    "violated"  min det J <= 0 somewhere on the grid, or some rollout does
 //                not reach the goal (explanation names the worst point);
@@ -70,8 +121,19 @@
 //    globally defined and x* globally asymptotically stable); the grid check
 //    is evidence on the enlarged box only.
 //
-// Cost: resolution^d rollouts of up to horizon/dt RK4 steps, 4 f(x) queries
-// each; threads split the grid points dynamically, one LearnedSystem each.
+// 5. Step count (SmallestCertifiedSteps): the smallest K with
+//    StepContraction(scheme, T / K, L) < 1. q(h) = h Lip(Psi) is a
+//    polynomial in h L with non-negative coefficients (a_i, b_i >= 0), hence
+//    increasing in h and decreasing in K, so the K that certify form an
+//    interval [K_min, inf) and K_min is found by bisection.
+//
+// Cost: resolution^d rollouts; "rk4": up to horizon/dt RK4 steps, 4 f(x)
+// queries each; "continuation": 1 + (number of corrections) d(x), J(x)
+// queries per continuation step. The count is set by the Newton basin of d:
+// on a smooth map a few tens per rollout; on the LASA Angle model with RFF
+// m = 900 (l = 60), RK4 K = 4 (det J from 0.002 to ~500 on the box) ~400 on
+// average against ~1400 for rk4 with dt = 0.02. Threads
+// split the grid points dynamically, one LearnedSystem each.
 #include <Eigen/Core>
 #include <nlohmann/json.hpp>
 #include <optional>
@@ -87,11 +149,12 @@ struct CertificateOptions {
   int resolution = 41;          // grid points per coordinate (>= 2)
   double goal_tolerance = 1e-2; // normalised units
   double horizon = 20.0;        // rollout time (latent time units)
-  double dt = 0.02;             // RK4 step of the rollouts
+  double dt = 0.02;             // RK4 step of the rollouts (rollout "rk4" only)
   double early_stop_fraction = 0.1;  // stop once within this fraction of goal_tolerance
   double attractor_speed = 1e-3;     // |f| below this at a non-reaching end point
   double attractor_radius = 0.05;    // clustering radius of spurious attractors
   int threads = 2;
+  std::string rollout = "auto";      // "auto" | "continuation" | "rk4" (section 3)
 
   // False with a message naming the offending option otherwise.
   bool IsValid(std::string* error) const;
@@ -100,6 +163,9 @@ struct CertificateOptions {
 struct Certificate {
   std::string verdict;  // "certified" | "checked" | "violated"
   std::string integrator;
+  std::string field;                      // the field's Name()
+  std::string rollout;                    // "continuation" | "rk4": the method used
+  long long rollout_evaluations = 0;      // d(x) queries made by the rollouts
   std::optional<double> lipschitz_bound;  // bound on Lip(V)
   std::optional<double> step_bound;       // h Lip(Psi) (euler, rk4)
   bool bound_holds = false;
@@ -122,6 +188,33 @@ struct Certificate {
 
 nlohmann::json ToJson(const Certificate& certificate);
 
+enum class RolloutStatus { kReached, kNotReached, kStuck, kDiverged };
+// "reached", "not_reached", "stuck", "diverged".
+const char* ToString(RolloutStatus status);
+
+// One rollout of section 3.
+struct RolloutResult {
+  RolloutStatus status = RolloutStatus::kNotReached;
+  Eigen::VectorXd x;          // end point
+  double time = 0.0;          // time reached (< horizon on early stop or when stuck)
+  double end_speed = 0.0;     // |f(x)| at the end (NaN when undefined)
+  int evaluations = 0;        // d(x) queries (one per f query for rk4)
+};
+
+// The rollout of section 3 from x0 (d entries) with options.rollout
+// ("auto" resolved as in section 3). Throws InputError on bad options.
+RolloutResult CertificateRollout(const Model& model, const Eigen::VectorXd& x0,
+                                 const CertificateOptions& options);
+
+// The options that change the result (all but threads), keyed by member name.
+nlohmann::json ToJson(const CertificateOptions& options);
+
+// The human report that certify, eval and fit print: the verdict line first,
+// then field and integrator, the bounds, min det J, the fraction of rollouts
+// reaching the goal, the attractor count and the explanation; one line each,
+// ending in a newline.
+std::string FormatCertificateReport(const Certificate& certificate);
+
 // The Lipschitz bound of section 1 for RFF, IGK and MLP fields; empty for
 // other fields.
 std::optional<double> FieldLipschitzBound(const VectorField& field);
@@ -130,9 +223,19 @@ std::optional<double> FieldLipschitzBound(const VectorField& field);
 // "rk4" on a field with Lipschitz constant L; throws InputError otherwise.
 double StepContraction(const std::string& scheme, double h, double L);
 
+// Section 5: the smallest K in [1, max_steps] with
+// StepContraction(scheme, horizon / K, FieldLipschitzBound(field)) < 1;
+// empty when the field has no bound or no such K exists. Throws InputError
+// unless scheme is "euler" or "rk4", horizon > 0 (finite) and max_steps >= 1.
+std::optional<int> SmallestCertifiedSteps(const VectorField& field, const std::string& scheme,
+                                          double horizon, int max_steps);
+
 // The certificate of section 1-4. box_lower/box_upper: the data box (d each,
 // upper > lower). Throws InputError on a bad box or options.
 Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
                          const Eigen::VectorXd& box_upper, const CertificateOptions& options);
+
+// The same on the normalised LASA data box [-0.5, 0.5]^d, d = model.goal.size().
+Certificate CertifyModel(const Model& model, const CertificateOptions& options);
 
 }  // namespace diffeoflow

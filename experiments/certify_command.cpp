@@ -21,38 +21,18 @@ struct CertifyCommandState {
 
 void RunCertifyCommand(const CertifyCommandState& state) {
   const Model model = Model::Load(state.model_path);
-  const int d = static_cast<int>(model.goal.size());
-  // LASA data are normalised to [-0.5, 0.5]^d: that is the data box.
-  const Eigen::VectorXd lower = Eigen::VectorXd::Constant(d, -0.5);
-  const Eigen::VectorXd upper = Eigen::VectorXd::Constant(d, 0.5);
-  const Certificate certificate = CertifyModel(model, lower, upper, state.options);
-  const std::string line = certificate.VerdictLine();
-  std::cout << line << "\n"
-            << "model " << state.model_path << " (" << model.field->Name() << ", "
-            << certificate.integrator << ")\n"
-            << "lipschitz bound: "
-            << (certificate.lipschitz_bound ? std::to_string(*certificate.lipschitz_bound) : "none")
-            << ", step bound h Lip(Psi): "
-            << (certificate.step_bound ? std::to_string(*certificate.step_bound) : "none")
-            << ", bound holds: " << (certificate.bound_holds ? "yes" : "no") << "\n"
-            << "min det J: " << certificate.min_det_J << "\n"
-            << "fraction of rollouts reaching the goal: " << certificate.fraction_reaching_goal
-            << " (" << certificate.grid_points << " grid points)\n"
-            << "spurious attractors: " << certificate.spurious_attractors << "\n"
-            << certificate.explanation << "\n";
+  const Certificate certificate = CertifyModel(model, state.options);
+  std::cout << FormatCertificateReport(certificate) << "model " << state.model_path << "\n";
   if (!state.json_path.empty()) {
     nlohmann::json out = ToJson(certificate);
     out["model"] = state.model_path;
-    out["options"] = {{"box_scale", state.options.box_scale},
-                      {"resolution", state.options.resolution},
-                      {"goal_tolerance", state.options.goal_tolerance},
-                      {"horizon", state.options.horizon},
-                      {"dt", state.options.dt},
-                      {"early_stop_fraction", state.options.early_stop_fraction}};
+    out["options"] = ToJson(state.options);
     RecordRun(&out);
     WriteFileAtomically(state.json_path, out.dump(1) + "\n");
   }
-  if (certificate.verdict == "violated" && !state.allow_unstable) throw NumericalError(line);
+  if (certificate.verdict == "violated" && !state.allow_unstable) {
+    throw NumericalError(certificate.VerdictLine());
+  }
 }
 
 }  // namespace
@@ -77,12 +57,19 @@ void AddCertifyCommand(CLI::App& app) {
   command->add_option("--horizon", state->options.horizon, "rollout time")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
-  command->add_option("--dt", state->options.dt, "RK4 step of the rollouts")
+  command->add_option("--dt", state->options.dt,
+                      "RK4 step of the rollouts (--rollout rk4, and auto on cvodes models)")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
   command->add_option("--goal-tolerance", state->options.goal_tolerance,
                       "a rollout reaches when it ends this close to the goal")
       ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  command->add_option("--rollout", state->options.rollout,
+                      "rollout method: continuation (exact trajectory by Newton continuation on "
+                      "d(x) = z(t)), rk4 (RK4 on f with step --dt), or auto (continuation unless "
+                      "the model integrates with cvodes)")
+      ->check(CLI::IsMember({"auto", "continuation", "rk4"}))
       ->capture_default_str();
   command->add_option("--json", state->json_path, "write the certificate as JSON");
   command->add_option("--threads", state->options.threads, "threads over grid points")

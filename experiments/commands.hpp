@@ -10,5 +10,7 @@ void AddDataCommand(CLI::App& app);
 void AddFitCommand(CLI::App& app);
 void AddEvalCommand(CLI::App& app);
 void AddCertifyCommand(CLI::App& app);
+void AddSweepCommand(CLI::App& app);
+void AddMergeCommand(CLI::App& app);
 
 }  // namespace diffeoflow

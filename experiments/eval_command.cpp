@@ -1,12 +1,17 @@
-// diffeoflow eval: the metrics of DESIGN.md §4 for one model file.
+// diffeoflow eval: the metrics of DESIGN.md §4 for one model file, its
+// stability certificate (certificate.hpp) and, on request, its figure
+// (figures.hpp).
 #include <iostream>
 #include <memory>
 #include <optional>
 
 #include "experiments/atomic_file.hpp"
+#include "experiments/certificate.hpp"
 #include "experiments/commands.hpp"
 #include "experiments/evaluation.hpp"
+#include "experiments/figures.hpp"
 #include "experiments/provenance.hpp"
+#include "integrators/errors.hpp"
 #include "problems/shape_catalog.hpp"
 
 namespace diffeoflow {
@@ -17,11 +22,26 @@ struct EvalCommandState {
   std::string data_dir;
   std::string json_path;
   std::string rollouts_path;
+  std::string plot_path;
   int threads = 2;
+  CertificateOptions certificate_options;
+  bool no_certify = false;
+  bool allow_unstable = false;
 };
 
-void RunEvalCommand(const EvalCommandState& state) {
+void RunEvalCommand(EvalCommandState state) {
+  // A bad figure name fails before minutes of work, not after.
+  if (!state.plot_path.empty()) FigureFormatFromPath(state.plot_path);
+  state.certificate_options.threads = state.threads;
+  std::string error;
+  if (!state.no_certify && !state.certificate_options.IsValid(&error)) {
+    throw InputError("eval: certificate options: " + error);
+  }
   const Model model = Model::Load(state.model_path);
+  if (!state.plot_path.empty() && model.goal.size() != 2) {
+    throw InputError(state.plot_path + ": only two-dimensional models can be plotted (" + state.model_path +
+                     " has d = " + std::to_string(model.goal.size()) + ")");
+  }
   const DemonstrationSet demos = LoadShape(
       model.shape, state.data_dir.empty() ? std::nullopt : std::optional<std::string>(state.data_dir));
   if (model.provenance.contains("data_sha256") &&
@@ -30,19 +50,44 @@ void RunEvalCommand(const EvalCommandState& state) {
               << " differs from the file the model was fitted on (SHA-256 mismatch)\n";
   }
   const EvaluationReport report = EvaluateModel(model, demos, state.threads);
+  std::optional<Certificate> certificate;
+  if (!state.no_certify) certificate = CertifyModel(model, state.certificate_options);
+
   std::cout << "model " << state.model_path << " on " << demos.shape << " (" << demos.demos.size()
             << " demos, " << demos.NumPoints() << " points)\n"
             << FormatMetricsTable(report);
+  if (certificate) {
+    std::cout << "certificate:\n" << FormatCertificateReport(*certificate);
+  } else {
+    std::cout << "certificate: not computed (--no-certify)\n";
+  }
+
   if (!state.json_path.empty()) {
     nlohmann::json out = ToJson(report);
     out["model"] = state.model_path;
     out["shape"] = demos.shape;
     out["data_source"] = demos.source;
+    if (certificate) {
+      out["certificate"] = ToJson(*certificate);
+      out["certificate"]["options"] = ToJson(state.certificate_options);
+    } else {
+      out["certificate"] = nullptr;
+    }
     RecordRun(&out);
     WriteFileAtomically(state.json_path, out.dump(1) + "\n");
   }
   if (!state.rollouts_path.empty()) {
     WriteFileAtomically(state.rollouts_path, FormatRolloutsCsv(report, demos));
+  }
+  if (!state.plot_path.empty()) {
+    ModelFigureOptions options;
+    options.note = certificate ? "certificate: " + certificate->VerdictLine() : "certificate: not computed";
+    WriteModelFigure(model, demos, report, state.plot_path, options);
+    std::cout << "figure written to " << state.plot_path << "\n";
+  }
+  // Last, so the files above are complete and record the verdict either way.
+  if (certificate && certificate->verdict == "violated" && !state.allow_unstable) {
+    throw NumericalError(certificate->VerdictLine());
   }
 }
 
@@ -51,15 +96,33 @@ void RunEvalCommand(const EvalCommandState& state) {
 void AddEvalCommand(CLI::App& app) {
   auto state = std::make_shared<EvalCommandState>();
   CLI::App* command = app.add_subcommand(
-      "eval", "Roll a model out from each demo's first point and print the metrics");
+      "eval",
+      "Roll a model out from each demo's first point, print the metrics and the stability "
+      "certificate (as `diffeoflow certify`), and optionally write JSON, CSV and a figure. All "
+      "requested files are written first; then, when the certificate is violated, eval exits "
+      "non-zero unless --allow-unstable is given.");
   command->add_option("model", state->model_path, "model file written by fit")
       ->required()
       ->check(CLI::ExistingFile);
   command->add_option("--data", state->data_dir, "folder with the LASA .mat files");
-  command->add_option("--json", state->json_path, "write per-demo and mean metrics as JSON");
+  command->add_option("--json", state->json_path,
+                      "write per-demo and mean metrics and the certificate (key \"certificate\", "
+                      "with its options) as JSON");
   command->add_option("--rollouts", state->rollouts_path,
                       "write the rollouts as CSV (demo,index,t,x1,x2)");
-  command->add_option("--threads", state->threads, "threads for the flow")->check(CLI::PositiveNumber);
+  command->add_option("--plot", state->plot_path,
+                      "write a figure (.svg or .png; d = 2 only): demonstrations, reproductions, "
+                      "streamlines of f and contours of |d(x) - z*|");
+  command->add_option("--certify-resolution", state->certificate_options.resolution,
+                      "certificate grid points per coordinate")
+      ->check(CLI::Range(2, 100000))
+      ->capture_default_str();
+  command->add_flag("--no-certify", state->no_certify, "skip the certificate");
+  command->add_flag("--allow-unstable", state->allow_unstable,
+                    "exit 0 even when the certificate is violated");
+  command->add_option("--threads", state->threads, "threads for the flow and the certificate")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   command->callback([state] { RunEvalCommand(*state); });
 }
 

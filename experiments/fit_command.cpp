@@ -15,6 +15,7 @@ struct FitCommandState {
   std::string config_path;
   std::string out_path;
   std::map<std::string, std::string> flags;  // key -> value, as given
+  bool allow_unstable = false;
 };
 
 std::string FlagName(const std::string& key) {
@@ -36,6 +37,14 @@ void RunFitCommand(const FitCommandState& state, CLI::App& command) {
   if (!outcome.summary.IsSolutionUsable()) {
     throw NumericalError("the solver failed (" + outcome.summary.message + "); no model written");
   }
+  if (!outcome.steps_rule_message.empty()) std::cout << "steps rule: " << outcome.steps_rule_message << "\n";
+  if (outcome.certificate) {
+    std::cout << FormatCertificateReport(*outcome.certificate);
+    if (outcome.certificate->verdict == "violated" && !state.allow_unstable) {
+      throw NumericalError(outcome.certificate->VerdictLine() +
+                           "; no model written (--allow-unstable writes it anyway)");
+    }
+  }
   WriteFileAtomically(state.out_path, outcome.model.ToJson().dump(1) + "\n");
   std::cout << "model written to " << state.out_path << " (" << outcome.total_seconds
             << " s from data to model)\n";
@@ -49,11 +58,14 @@ void AddFitCommand(CLI::App& app) {
       "fit",
       "Fit a stable system to one shape and write the model file. Every key can be given as a "
       "flag or in --config FILE.toml (flags win). Defaults: RFF, RK4 K = 4, velocity loss, LM from "
-      "the ridge warm start. Check the result with `diffeoflow certify`: the defaults are not yet "
-      "certified on every LASA shape.");
+      "the ridge warm start, off-data regularisation on the 3x box. The fit ends with the model's "
+      "stability certificate (as `diffeoflow certify` prints it); a model whose certificate is "
+      "violated is not written and the command exits non-zero, unless --allow-unstable.");
   command->add_option("--config", state->config_path, "TOML file with fit keys (key = value)")
       ->check(CLI::ExistingFile);
   command->add_option("--out", state->out_path, "model file to write (JSON)")->required();
+  command->add_flag("--allow-unstable", state->allow_unstable,
+                    "write the model even when its certificate is violated");
   const FitConfig defaults;
   const auto values = defaults.ToMap();
   const std::map<std::string, std::string> help = {
@@ -73,6 +85,17 @@ void AddFitCommand(CLI::App& app) {
       {"loss", "velocity | latent | trajectory"},
       {"learn_a", "learn the latent matrix A = L L^T + eps I (true | false)"},
       {"tikhonov", "Tikhonov regularisation weight on |theta|^2 / 2"},
+      {"collocation", "collocation point layout on the enlarged box: grid | random"},
+      {"collocation_points", "collocation points per coordinate"},
+      {"collocation_box_scale", "collocation box: the data box scaled by this about its centre"},
+      {"smoothness_weight", "weight of |DV|^2 at the collocation points (relative to the data)"},
+      {"value_weight", "weight of |V|^2 at the collocation points (relative to the data)"},
+      {"barrier_weight", "weight of the det J barrier at the collocation points (lm, adam)"},
+      {"det_floor", "the barrier keeps det J above this"},
+      {"steps_rule", "fixed (K = steps) | bound (smallest K the analytic step bound certifies)"},
+      {"max_steps", "largest K the bound rule may choose"},
+      {"certify", "certify the fitted model (true | false)"},
+      {"certify_resolution", "certificate grid points per coordinate"},
       {"solver", "ridge | lm | adam"},
       {"warm_start", "ridge | none | a model file"},
       {"ridge_lambda", "ridge regularisation weight"},

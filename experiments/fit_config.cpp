@@ -124,6 +124,35 @@ const std::map<std::string, KeyHandler>& Handlers() {
                    [](const C& c) { return std::string(c.learn_a ? "true" : "false"); }}},
       {"tikhonov", {[](C& c, S k, S v) { c.tikhonov = ParseReal(k, v, 0.0, false); },
                     [](const C& c) { return FormatReal(c.tikhonov); }}},
+      {"collocation",
+       {[](C& c, S k, S v) { c.collocation.layout = ParseChoice(k, v, {"grid", "random"}); },
+        [](const C& c) { return c.collocation.layout; }}},
+      {"collocation_points",
+       {[](C& c, S k, S v) { c.collocation.points_per_dim = static_cast<int>(ParseInteger(k, v, 2)); },
+        [](const C& c) { return std::to_string(c.collocation.points_per_dim); }}},
+      {"collocation_box_scale",
+       {[](C& c, S k, S v) { c.collocation.box_scale = ParseReal(k, v, 0.0, true); },
+        [](const C& c) { return FormatReal(c.collocation.box_scale); }}},
+      {"smoothness_weight",
+       {[](C& c, S k, S v) { c.collocation.dv_weight = ParseReal(k, v, 0.0, false); },
+        [](const C& c) { return FormatReal(c.collocation.dv_weight); }}},
+      {"value_weight",
+       {[](C& c, S k, S v) { c.collocation.v_weight = ParseReal(k, v, 0.0, false); },
+        [](const C& c) { return FormatReal(c.collocation.v_weight); }}},
+      {"barrier_weight",
+       {[](C& c, S k, S v) { c.collocation.barrier_weight = ParseReal(k, v, 0.0, false); },
+        [](const C& c) { return FormatReal(c.collocation.barrier_weight); }}},
+      {"det_floor", {[](C& c, S k, S v) { c.collocation.det_floor = ParseReal(k, v, 0.0, true); },
+                     [](const C& c) { return FormatReal(c.collocation.det_floor); }}},
+      {"steps_rule", {[](C& c, S k, S v) { c.steps_rule = ParseChoice(k, v, {"fixed", "bound"}); },
+                      [](const C& c) { return c.steps_rule; }}},
+      {"max_steps", {[](C& c, S k, S v) { c.max_steps = static_cast<int>(ParseInteger(k, v, 1)); },
+                     [](const C& c) { return std::to_string(c.max_steps); }}},
+      {"certify", {[](C& c, S k, S v) { c.certify = ParseBool(k, v); },
+                   [](const C& c) { return std::string(c.certify ? "true" : "false"); }}},
+      {"certify_resolution",
+       {[](C& c, S k, S v) { c.certify_resolution = static_cast<int>(ParseInteger(k, v, 2)); },
+        [](const C& c) { return std::to_string(c.certify_resolution); }}},
       {"solver", {[](C& c, S k, S v) { c.solver = ParseChoice(k, v, {"ridge", "lm", "adam"}); },
                   [](const C& c) { return c.solver; }}},
       {"warm_start", {[](C& c, S, S v) { c.warm_start = v; },
@@ -194,6 +223,7 @@ std::vector<std::string> FitConfig::Keys() {
 }
 
 void FitConfig::Validate() const {
+  collocation.Validate();
   if (solver == "ridge") {
     if (field == "mlp") throw InputError("solver 'ridge' needs a linear field (field = rff or igk)");
     if (integrator != "euler" || steps != 1 || loss != "latent") {
@@ -201,6 +231,13 @@ void FitConfig::Validate() const {
           "solver 'ridge' is the closed form of the latent loss through one Euler step: "
           "set integrator = euler, steps = 1, loss = latent");
     }
+  }
+  if (steps_rule == "bound" && integrator == "cvodes") {
+    throw InputError("steps_rule = bound needs a fixed-step integrator (euler or rk4)");
+  }
+  if (steps_rule == "bound" && solver == "ridge") {
+    throw InputError("steps_rule = bound refits the field, which the ridge closed form (one "
+                     "Euler step) cannot do: use solver = lm or adam");
   }
   if (learn_a && loss == "trajectory") {
     throw InputError("learn_a is not supported with loss = trajectory");

@@ -6,14 +6,17 @@
 // rendered to text first) and SetKey checks them, so a bad value or an
 // unknown key is the same error wherever it came from, naming the key (and
 // the file). Defaults are the most accurate measured choice (RFF, RK4 K = 4,
-// velocity loss, LM from ridge); they are not yet certified stable on every
-// LASA shape (`diffeoflow certify` says so per model).
+// velocity loss, LM from ridge) with the det J barrier on the enlarged box;
+// every fit is certified (`certify`), and `diffeoflow fit` refuses to write
+// a model whose certificate is violated.
 #include <cstdint>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
 #include <vector>
+
+#include "problems/collocation.hpp"
 
 namespace diffeoflow {
 
@@ -42,6 +45,24 @@ struct FitConfig {
   std::string loss = "velocity";        // velocity | latent | trajectory
   bool learn_a = false;
   double tikhonov = 1e-2;               // weight of |theta|^2 / 2
+  // Off-data regularisation on the enlarged box (problems/collocation.hpp):
+  // keys collocation (layout), collocation_points (per coordinate),
+  // collocation_box_scale, smoothness_weight (DV), value_weight (V),
+  // barrier_weight, det_floor. collocation.seed is the fit's seed.
+  // Default: the barrier det J >= 0.01 at 15 x 15 points of the 3x box, no
+  // smoothness term (on LASA Angle it raised the rollout RMSE by 20% at
+  // smoothness_weight 1e-3, while the barrier left it unchanged).
+  CollocationOptions collocation = [] {
+    CollocationOptions defaults;
+    defaults.barrier_weight = 1.0;
+    defaults.det_floor = 0.01;
+    return defaults;
+  }();
+  // fixed: K = steps. bound: after the fit, the smallest K <= max_steps whose
+  // analytic step bound certifies the map (euler, rk4), refitting from the
+  // result while it grows.
+  std::string steps_rule = "fixed";
+  int max_steps = 64;
 
   // Solver.
   std::string solver = "lm";            // ridge | lm | adam
@@ -56,6 +77,10 @@ struct FitConfig {
   int batch_blocks = 0;                 // adam; 0 = full batch
   std::uint64_t seed = 1;
   int threads = 2;
+
+  // The certificate of the result (experiments/certificate.hpp).
+  bool certify = true;
+  int certify_resolution = 41;          // grid points per coordinate
 
   // Sets one key from its text value; throws InputError naming the key.
   void SetKey(const std::string& key, const std::string& value);

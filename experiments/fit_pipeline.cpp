@@ -11,6 +11,7 @@
 #include "problems/mlp_field.hpp"
 #include "problems/rff_field.hpp"
 #include "problems/shape_catalog.hpp"
+#include "problems/collocation.hpp"
 #include "solvers/ridge_solver.hpp"
 #include "solvers/solver.hpp"
 
@@ -32,6 +33,19 @@ SolverSummary RidgeSolve(const FitConfig& config, const DemonstrationSet& demos,
   data.goal = demos.goal;
   data.h = config.horizon;
   data.lambda = config.ridge_lambda;
+  const CollocationOptions& collocation = config.collocation;
+  if (collocation.HasSmoothness()) {
+    // The smoothness term in the ridge's penalty form, with the same scale
+    // c = N / n as in DemonstrationFitProblem.
+    const Eigen::MatrixXd points = CollocationPoints(demos.Dim(), collocation);
+    const double c = static_cast<double>(data.x.cols()) / static_cast<double>(points.cols());
+    if (collocation.dv_weight > 0.0) {
+      data.penalties.push_back({FeatureDerivativeRows(*field, points), collocation.dv_weight * c});
+    }
+    if (collocation.v_weight > 0.0) {
+      data.penalties.push_back({FeatureValueRows(*field, points), collocation.v_weight * c});
+    }
+  }
   RidgeOptions options;
   options.num_threads = config.threads;
   options.learn_latent_matrix = config.learn_a;
@@ -45,6 +59,80 @@ SolverSummary RidgeSolve(const FitConfig& config, const DemonstrationSet& demos,
     *latent = LatentDynamics(Eigen::MatrixXd(shifted.llt().matrixL()), eps);
   }
   return summary;
+}
+
+// Runs the configured solver from the model's current parameters (the ridge
+// closed form ignores them).
+SolverSummary SolveFromCurrent(const FitConfig& config, const DemonstrationSet& demos,
+                               Model* model) {
+  if (config.solver == "ridge") {
+    return RidgeSolve(config, demos, AsLinear(model->field.get()), &model->latent);
+  }
+  SolverOptions options;
+  options.type = config.solver == "lm" ? SolverType::kLevenbergMarquardt : SolverType::kAdam;
+  options.levenberg_marquardt.max_iterations = config.iterations;
+  options.levenberg_marquardt.linear_solver = LinearSolverTypeFromString(config.linear_solver);
+  options.levenberg_marquardt.num_threads = config.threads;
+  options.adam.epochs = config.epochs;
+  options.adam.learning_rate = config.learning_rate;
+  options.adam.batch_blocks = config.batch_blocks;
+  options.adam.seed = config.seed;
+  options.adam.log_every = std::max(1, config.epochs / 100);
+  // LM evaluates residual blocks on its own threads; Adam sums the
+  // gradient block after block, so there the flow threads over points.
+  const int flow_threads = options.type == SolverType::kAdam ? config.threads : 1;
+  const std::unique_ptr<Flow> flow = MakeFlow(model->flow, flow_threads);
+  DemonstrationFitOptions problem_options;
+  problem_options.loss = LossFromString(config.loss);
+  problem_options.tikhonov = config.tikhonov;
+  problem_options.collocation = config.collocation;
+  problem_options.collocation.seed = config.seed;
+  const DemonstrationFitProblem problem(demos, *model->field, *flow, model->latent,
+                                        problem_options);
+  Eigen::VectorXd theta = problem.InitialParameters();
+  SolverSummary summary = Solve(problem, options, &theta);
+  model->field->SetParameters(theta.head(problem.NumFieldParameters()));
+  model->latent.SetParameters(theta.tail(model->latent.NumParameters()));
+  return summary;
+}
+
+// steps_rule = bound: K grows to the smallest value whose analytic step
+// bound certifies the fitted field, and the field is refitted from where it
+// is, since the fit depends on K; a refit changes the field and so the
+// bound, hence the loop. K never decreases, so the rule cannot cycle.
+void ApplyStepsRule(const FitConfig& config, const DemonstrationSet& demos, FitOutcome* outcome) {
+  constexpr int kMaxRefits = 3;
+  Model& model = outcome->model;
+  nlohmann::json log = nlohmann::json::array();
+  for (int refit = 0;; ++refit) {
+    const std::optional<int> smallest =
+        SmallestCertifiedSteps(*model.field, config.integrator, config.horizon, config.max_steps);
+    log.push_back({{"steps", model.flow.steps},
+                   {"smallest_certified_steps", smallest ? nlohmann::json(*smallest) : nullptr}});
+    if (!smallest) {
+      outcome->steps_rule_message = "no K <= max_steps = " + std::to_string(config.max_steps) +
+                                    " is certified by the step bound; kept K = " +
+                                    std::to_string(model.flow.steps);
+      break;
+    }
+    if (*smallest <= model.flow.steps) {
+      outcome->steps_rule_message = "K = " + std::to_string(model.flow.steps) +
+                                    " is certified by the step bound (the smallest such K is " +
+                                    std::to_string(*smallest) + ")";
+      break;
+    }
+    if (refit == kMaxRefits) {
+      outcome->steps_rule_message = "the step bound still asks for K = " +
+                                    std::to_string(*smallest) + " after " +
+                                    std::to_string(kMaxRefits) + " refits; kept K = " +
+                                    std::to_string(model.flow.steps);
+      break;
+    }
+    model.flow.steps = *smallest;
+    outcome->summary = SolveFromCurrent(config, demos, &model);
+    if (!outcome->summary.IsSolutionUsable()) break;
+  }
+  outcome->steps_rule_log = log;
 }
 
 }  // namespace
@@ -92,49 +180,23 @@ FitOutcome RunFit(const FitConfig& config) {
   model.goal = demos.goal;
   model.normalisation = demos.normalisation;
 
-  if (config.solver == "ridge") {
-    outcome.summary = RidgeSolve(config, demos, AsLinear(model.field.get()), &model.latent);
-  } else {
-    if (config.warm_start == "ridge") {
-      if (LinearField* linear = AsLinear(model.field.get())) {
-        outcome.warm_start = RidgeSolve(config, demos, linear, &model.latent);
-      }
-    } else if (config.warm_start != "none") {
-      const Model start_model = Model::Load(config.warm_start);
-      if (start_model.field->Name() != model.field->Name() ||
-          start_model.field->NumParameters() != model.field->NumParameters()) {
-        throw InputError(config.warm_start + ": its field (" + start_model.field->Name() + ", " +
-                         std::to_string(start_model.field->NumParameters()) +
-                         " parameters) does not match the configured one (" + model.field->Name() +
-                         ", " + std::to_string(model.field->NumParameters()) + ")");
-      }
-      model.field->SetParameters(start_model.field->Parameters());
+  if (config.solver != "ridge" && config.warm_start == "ridge") {
+    if (LinearField* linear = AsLinear(model.field.get())) {
+      outcome.warm_start = RidgeSolve(config, demos, linear, &model.latent);
     }
-
-    SolverOptions options;
-    options.type = config.solver == "lm" ? SolverType::kLevenbergMarquardt : SolverType::kAdam;
-    options.levenberg_marquardt.max_iterations = config.iterations;
-    options.levenberg_marquardt.linear_solver = LinearSolverTypeFromString(config.linear_solver);
-    options.levenberg_marquardt.num_threads = config.threads;
-    options.adam.epochs = config.epochs;
-    options.adam.learning_rate = config.learning_rate;
-    options.adam.batch_blocks = config.batch_blocks;
-    options.adam.seed = config.seed;
-    options.adam.log_every = std::max(1, config.epochs / 100);
-    // LM evaluates residual blocks on its own threads; Adam sums the
-    // gradient block after block, so there the flow threads over points.
-    const int flow_threads = options.type == SolverType::kAdam ? config.threads : 1;
-    const std::unique_ptr<Flow> flow = MakeFlow(model.flow, flow_threads);
-    DemonstrationFitOptions problem_options;
-    problem_options.loss = LossFromString(config.loss);
-    problem_options.tikhonov = config.tikhonov;
-    const DemonstrationFitProblem problem(demos, *model.field, *flow, model.latent,
-                                          problem_options);
-    Eigen::VectorXd theta = problem.InitialParameters();
-    outcome.summary = Solve(problem, options, &theta);
-    model.field->SetParameters(theta.head(problem.NumFieldParameters()));
-    model.latent.SetParameters(theta.tail(model.latent.NumParameters()));
+  } else if (config.solver != "ridge" && config.warm_start != "none") {
+    const Model start_model = Model::Load(config.warm_start);
+    if (start_model.field->Name() != model.field->Name() ||
+        start_model.field->NumParameters() != model.field->NumParameters()) {
+      throw InputError(config.warm_start + ": its field (" + start_model.field->Name() + ", " +
+                       std::to_string(start_model.field->NumParameters()) +
+                       " parameters) does not match the configured one (" + model.field->Name() +
+                       ", " + std::to_string(model.field->NumParameters()) + ")");
+    }
+    model.field->SetParameters(start_model.field->Parameters());
   }
+  outcome.summary = SolveFromCurrent(config, demos, &model);
+  if (config.steps_rule == "bound") ApplyStepsRule(config, demos, &outcome);
   outcome.total_seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 
@@ -146,8 +208,20 @@ FitOutcome RunFit(const FitConfig& config) {
       {"fit_summary", outcome.summary},
       {"fit_seconds", outcome.total_seconds},
   };
-  RecordRun(&model.provenance);
   if (outcome.warm_start) model.provenance["warm_start_summary"] = *outcome.warm_start;
+  if (config.steps_rule == "bound") {
+    model.provenance["steps_rule"] = {{"message", outcome.steps_rule_message},
+                                      {"log", outcome.steps_rule_log}};
+  }
+  if (config.certify && outcome.summary.IsSolutionUsable()) {
+    CertificateOptions certificate_options;
+    certificate_options.resolution = config.certify_resolution;
+    certificate_options.threads = config.threads;
+    outcome.certificate = CertifyModel(model, certificate_options);
+    model.provenance["certificate"] = ToJson(*outcome.certificate);
+    model.provenance["certificate"]["options"] = ToJson(certificate_options);
+  }
+  RecordRun(&model.provenance);
   return outcome;
 }
 

@@ -10,8 +10,14 @@
 //      length T in closed form (rff, igk; the MLP keeps its seeded
 //      initialisation), "none" starts from W = 0, anything else is a model
 //      file whose field weights are copied (same field type and size);
-//   4. the solver on the configured loss (DemonstrationFitProblem), unless
-//      the solver is ridge itself.
+//   4. the solver on the configured loss (DemonstrationFitProblem) with the
+//      off-data regularisation, unless the solver is ridge itself (whose
+//      normal equations take the smoothness term but not the barrier);
+//   5. steps_rule = bound: K raised to the smallest certified by the step
+//      bound, refitting (up to 3 times);
+//   6. certify = true: the certificate of the model (CertifyModel), also
+//      stored in the model's provenance.
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
 
@@ -32,6 +38,10 @@ struct FitOutcome {
   // The fitted model's stability certificate (config key certify, default
   // true; empty when off).
   std::optional<Certificate> certificate;
+  // steps_rule = bound: what the rule did, and K with the smallest
+  // certified K per round.
+  std::string steps_rule_message;
+  nlohmann::json steps_rule_log;
 };
 
 std::unique_ptr<VectorField> MakeField(const FitConfig& config, const DemonstrationSet& demos);

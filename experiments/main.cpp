@@ -22,6 +22,8 @@ int main(int argc, char** argv) {
   diffeoflow::AddFitCommand(app);
   diffeoflow::AddEvalCommand(app);
   diffeoflow::AddCertifyCommand(app);
+  diffeoflow::AddSweepCommand(app);
+  diffeoflow::AddMergeCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& error) {

@@ -1,6 +1,7 @@
 #include "integrators/explicit_rk_flow.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <sstream>
 #include <stdexcept>
@@ -122,7 +123,8 @@ ExplicitRkFlow::PointWorkspace::PointWorkspace(const VectorField& field, int num
       P(field.NumParameters()),
       has_dz(parameter_sensitivities || parameter_jacobian),
       has_dJ(parameter_jacobian),
-      field_workspace(field.NewWorkspace()) {
+      // One tape slot per stage: any workspace can run the adjoint's sweeps.
+      field_workspace(field.NewTapeWorkspace(num_stages_total)) {
   const int dd = d * d;
   y.resize(d);
   y_next.resize(d);
@@ -153,7 +155,6 @@ ExplicitRkFlow::PointWorkspace::PointWorkspace(const VectorField& field, int num
   stage_s.resize(d, num_stages_total);
   stage_S.resize(dd, num_stages_total);
   stage_DV.resize(dd, num_stages_total);
-  stage_D2V.resize(dd * d, num_stages_total);
   y_bar.resize(d);
   y_bar_out.resize(d);
   s_bar.resize(d);
@@ -167,6 +168,8 @@ ExplicitRkFlow::PointWorkspace::PointWorkspace(const VectorField& field, int num
   S_bar_next.resize(d, d);
   K_bar.resize(d, d);
   DV_bar.resize(d, d);
+  point_z_bar.resize(d);
+  point_J_bar.resize(d, d);
   lu = Eigen::PartialPivLU<Eigen::MatrixXd>(d);
 }
 
@@ -221,16 +224,20 @@ void ExplicitRkFlow::ForwardSweep(const VectorField& field, const double* x, dou
         if (want_J) S = Y + ah * K;
       }
       const bool need_DV = want_J || want_dz || record;
-      field.Evaluate(s.data(), k.data(), need_DV ? ws.DV.data() : nullptr,
-                     want_dJ || (record && want_J) ? ws.D2V.data() : nullptr, fws);
+      // The adjoint's record needs no D2V: the backward pass asks the field
+      // for the state adjoint directly (VectorField::AccumulateAdjoint).
+      const int col = n * num_stages + i;
       if (record) {
-        const int col = n * num_stages + i;
+        // The field's tape slot col keeps its intermediates for the reverse pass.
+        field.EvaluateForTape(s.data(), k.data(), ws.DV.data(), col, fws);
+      } else {
+        field.Evaluate(s.data(), k.data(), need_DV ? ws.DV.data() : nullptr,
+                       want_dJ ? ws.D2V.data() : nullptr, fws);
+      }
+      if (record) {
         ws.stage_s.col(col) = s;
         ws.stage_DV.col(col) = Eigen::Map<const Eigen::VectorXd>(ws.DV.data(), dd);
-        if (want_J) {
-          ws.stage_S.col(col) = Eigen::Map<const Eigen::VectorXd>(ws.S.data(), dd);
-          ws.stage_D2V.col(col) = Eigen::Map<const Eigen::VectorXd>(ws.D2V.data(), dd * d);
-        }
+        if (want_J) ws.stage_S.col(col) = Eigen::Map<const Eigen::VectorXd>(ws.S.data(), dd);
       }
       if (i == 0) {
         y_next = y + bh * k;
@@ -338,7 +345,7 @@ void ExplicitRkFlow::ReverseSweep(const VectorField& field, const double* z_bar,
                                   const double* J_bar, double* theta_bar,
                                   PointWorkspace& ws) const {
   using T = Types<D>;
-  const int d = ws.d, dd = d * d;
+  const int d = ws.d;
   const int num_stages = tableau_.num_stages;
   const double h = StepSize();
   VectorField::Workspace& fws = *ws.field_workspace;
@@ -367,24 +374,23 @@ void ExplicitRkFlow::ReverseSweep(const VectorField& field, const double* z_bar,
       const double bh = tableau_.b[i] * h;
       // s_{i+1} = y + a_{i+1} h k_i feeds k_i's cotangent (none after the last stage).
       const double ah_next = i + 1 < num_stages ? tableau_.a[i + 1] * h : 0.0;
-      Eigen::Map<const typename T::Mat> DV(ws.stage_DV.col(col).data(), d, d);
       k_bar = bh * y_bar_out;
       if (i + 1 < num_stages) k_bar += ah_next * s_bar_next;
-      s_bar = DV.transpose().lazyProduct(k_bar);
       if (with_J) {
+        Eigen::Map<const typename T::Mat> DV(ws.stage_DV.col(col).data(), d, d);
         Eigen::Map<const typename T::Mat> S(ws.stage_S.col(col).data(), d, d);
-        Eigen::Map<const typename T::MatDDxD> D2V(ws.stage_D2V.col(col).data(), dd, d);
         K_bar = bh * Y_bar_out;
         if (i + 1 < num_stages) K_bar += ah_next * S_bar_next;
         DV_bar = K_bar.lazyProduct(S.transpose());
         S_bar = DV.transpose().lazyProduct(K_bar);
-        s_bar += D2V.transpose().lazyProduct(
-            Eigen::Map<const typename T::VecDD>(ws.DV_bar.data(), dd));
         Y_bar += S_bar;
         S_bar_next = S_bar;
       }
-      field.AccumulateParameterGradient(ws.stage_s.col(col).data(), ws.k_bar.data(),
-                                        with_J ? ws.DV_bar.data() : nullptr, theta_bar, fws);
+      // s_bar = DV^T k_bar + sum_ab DV_bar(a,b) D2V(a,b,:), with theta_bar.
+      s_bar.setZero();
+      field.AccumulateAdjointFromTape(ws.stage_s.col(col).data(), ws.k_bar.data(),
+                                      with_J ? ws.DV_bar.data() : nullptr, ws.s_bar.data(),
+                                      theta_bar, col, fws);
       y_bar += s_bar;
       s_bar_next = s_bar;
     }
@@ -561,11 +567,50 @@ void ExplicitRkFlow::Inverse(const VectorField& field, const Eigen::Ref<const Ei
   }
 }
 
+template <typename PointBody>
+bool ExplicitRkFlow::ChunkedAdjoint(const VectorField& field, int num_points,
+                                    Eigen::VectorXd* theta_bar, PointBody&& point) const {
+  const int P = field.NumParameters();
+  const int N = num_points;
+  theta_bar->setZero(P);
+  const int num_chunks = (N + kAdjointChunk - 1) / kAdjointChunk;
+  const int threads = std::max(1, std::min(options_.num_threads, std::min(num_chunks, kWaveChunks)));
+  // Workspaces outlive the waves: one per thread, made on first use.
+  std::vector<std::unique_ptr<PointWorkspace>> workspaces(threads);
+  Eigen::MatrixXd chunk_gradients(P, std::min(num_chunks, kWaveChunks));
+  std::atomic<bool> failed{false};
+  for (int wave = 0; wave < num_chunks && !failed; wave += kWaveChunks) {
+    const int wave_chunks = std::min(kWaveChunks, num_chunks - wave);
+    chunk_gradients.leftCols(wave_chunks).setZero();
+    ParallelFor(wave_chunks, threads, [&](int begin, int end, int t) {
+      if (!workspaces[t]) {
+        workspaces[t].reset(
+            new PointWorkspace(field, options_.steps * tableau_.num_stages, false, false));
+      }
+      PointWorkspace& ws = *workspaces[t];
+      for (int c = begin; c < end; ++c) {
+        const int first = (wave + c) * kAdjointChunk;
+        const int last = std::min(N, first + kAdjointChunk);
+        for (int i = first; i < last; ++i) {
+          if (failed.load(std::memory_order_relaxed)) return;
+          if (!point(t, i, ws, chunk_gradients.col(c).data())) {
+            failed = true;
+            return;
+          }
+        }
+      }
+    });
+    // Chunk order, independent of the thread count: bit-identical sums.
+    for (int c = 0; c < wave_chunks; ++c) *theta_bar += chunk_gradients.col(c);
+  }
+  return !failed;
+}
+
 void ExplicitRkFlow::Adjoint(const VectorField& field, const Eigen::Ref<const Eigen::MatrixXd>& x,
                              const Eigen::Ref<const Eigen::MatrixXd>& z_bar,
                              const Eigen::Ref<const Eigen::MatrixXd>& J_bar,
                              Eigen::VectorXd* theta_bar, Eigen::MatrixXd* x_bar) const {
-  const int d = field.Dim(), dd = d * d, P = field.NumParameters();
+  const int d = field.Dim(), dd = d * d;
   const int N = static_cast<int>(x.cols());
   const bool with_J = J_bar.size() > 0;
   if (x.rows() != d || z_bar.rows() != d || z_bar.cols() != N ||
@@ -577,40 +622,49 @@ void ExplicitRkFlow::Adjoint(const VectorField& field, const Eigen::Ref<const Ei
             << J_bar.rows() << " x " << J_bar.cols();
     throw std::invalid_argument(message.str());
   }
-  theta_bar->setZero(P);
   if (x_bar) x_bar->resize(d, N);
-  const int num_chunks = (N + kAdjointChunk - 1) / kAdjointChunk;
-  const int threads = std::max(1, std::min(options_.num_threads, std::min(num_chunks, kWaveChunks)));
-  // Workspaces outlive the waves: one per thread, made on first use.
-  std::vector<std::unique_ptr<PointWorkspace>> workspaces(threads);
-  Eigen::MatrixXd chunk_gradients(P, std::min(num_chunks, kWaveChunks));
-
   DispatchDim(d, [&](auto dim) {
     constexpr int D = decltype(dim)::value;
-    for (int wave = 0; wave < num_chunks; wave += kWaveChunks) {
-      const int wave_chunks = std::min(kWaveChunks, num_chunks - wave);
-      chunk_gradients.leftCols(wave_chunks).setZero();
-      ParallelFor(wave_chunks, threads, [&](int begin, int end, int t) {
-        if (!workspaces[t]) {
-          workspaces[t].reset(
-              new PointWorkspace(field, options_.steps * tableau_.num_stages, false, false));
-        }
-        PointWorkspace& ws = *workspaces[t];
-        for (int c = begin; c < end; ++c) {
-          const int first = (wave + c) * kAdjointChunk;
-          const int last = std::min(N, first + kAdjointChunk);
-          for (int i = first; i < last; ++i) {
-            ForwardSweep<D>(field, x.col(i).data(), StepSize(), with_J, false, false, true, ws);
-            ReverseSweep<D>(field, z_bar.col(i).data(), with_J ? J_bar.col(i).data() : nullptr,
-                            chunk_gradients.col(c).data(), ws);
-            if (x_bar) x_bar->col(i) = ws.y_bar_out;
-          }
-        }
-      });
-      // Chunk order, independent of the thread count: bit-identical sums.
-      for (int c = 0; c < wave_chunks; ++c) *theta_bar += chunk_gradients.col(c);
-    }
+    ChunkedAdjoint(field, N, theta_bar, [&](int, int i, PointWorkspace& ws, double* gradient) {
+      ForwardSweep<D>(field, x.col(i).data(), StepSize(), with_J, false, false, true, ws);
+      ReverseSweep<D>(field, z_bar.col(i).data(), with_J ? J_bar.col(i).data() : nullptr,
+                      gradient, ws);
+      if (x_bar) x_bar->col(i) = ws.y_bar_out;
+      return true;
+    });
   });
+}
+
+bool ExplicitRkFlow::FusedAdjoint(const VectorField& field,
+                                  const Eigen::Ref<const Eigen::MatrixXd>& x, bool jacobian,
+                                  const PointCotangent& cotangent, Eigen::VectorXd* theta_bar,
+                                  Eigen::MatrixXd* x_bar) const {
+  const int d = field.Dim();
+  const int N = static_cast<int>(x.cols());
+  if (x.rows() != d) {
+    throw std::invalid_argument("ExplicitRkFlow::FusedAdjoint: x has " +
+                                std::to_string(x.rows()) + " rows, the field has dimension " +
+                                std::to_string(d));
+  }
+  if (x_bar) x_bar->resize(d, N);
+  bool ok = true;
+  DispatchDim(d, [&](auto dim) {
+    constexpr int D = decltype(dim)::value;
+    ok = ChunkedAdjoint(field, N, theta_bar,
+                        [&](int t, int i, PointWorkspace& ws, double* gradient) {
+      ForwardSweep<D>(field, x.col(i).data(), StepSize(), jacobian, false, false, true, ws);
+      if (jacobian) ws.point_J_bar.setZero();
+      if (!cotangent(t, i, ws.y.data(), jacobian ? ws.Y.data() : nullptr, ws.point_z_bar.data(),
+                     jacobian ? ws.point_J_bar.data() : nullptr)) {
+        return false;
+      }
+      ReverseSweep<D>(field, ws.point_z_bar.data(), jacobian ? ws.point_J_bar.data() : nullptr,
+                      gradient, ws);
+      if (x_bar) x_bar->col(i) = ws.y_bar_out;
+      return true;
+    });
+  });
+  return ok;
 }
 
 }  // namespace diffeoflow

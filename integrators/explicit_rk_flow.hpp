@@ -32,10 +32,14 @@
 //   DV_bar   = K_i_bar S_i^T,     S_i_bar = DV^T K_i_bar
 //   s_i_bar  = DV^T k_i_bar + sum_ab DV_bar(a,b) D2V(a,b,:)
 //   theta_bar += dV/dtheta^T k_i_bar + dDV/dtheta^T : DV_bar
-//                (VectorField::AccumulateParameterGradient)
+//                (s_i_bar and theta_bar together: VectorField::AccumulateAdjoint,
+//                 which for the MLP is one reverse sweep and never forms D2V)
 //   y_bar = y'_bar + sum_i s_i_bar,   Y_bar = Y'_bar + sum_i S_i_bar
 // and x_bar = y_0_bar. The forward pass of a point records s_i (and S_i when
-// J_bar is given) with DV(s_i) (and D2V(s_i)); the backward pass reuses them.
+// J_bar is given) with DV(s_i); the backward pass reuses them. The field
+// gets one tape slot per stage (VectorField::EvaluateForTape, slot n*S + i),
+// so that a field with a tape (MlpField) does not redo its forward pass in
+// AccumulateAdjointFromTape.
 //
 // Storage. Batch outputs follow FlowOutputs (integrators/flow.hpp). Per point,
 // the workspace holds (d = field.Dim(), P = field.NumParameters(), all
@@ -51,10 +55,11 @@
 //                                runs block by block in L1 cache
 //   stage_s, stage_S             d x (K*S), (d*d) x (K*S): adjoint record of
 //                                s_i and S_i, column n*S + i (step n, stage i)
-//   stage_DV, stage_D2V          (d*d) x (K*S), (d*d*d) x (K*S): DV(s_i) and
-//                                D2V(s_i), recorded by the adjoint's forward
-//                                pass so that the backward pass needs no field
-//                                evaluation
+//   stage_DV                     (d*d) x (K*S): DV(s_i), recorded by the
+//                                adjoint's forward pass for S_i_bar
+// The field workspace is a tape workspace with K*S slots
+// (VectorField::NewTapeWorkspace; ~106 kB for MlpField [2, 50, 50, 2] and
+// RK4 K = 4, nothing extra for fields without a tape).
 // For d = 2, P = 1800 a sensitivity workspace is ~350 kB. Evaluate also
 // stages the sensitivity rows of 8 points per thread ((8 d) x P and
 // (8 d*d) x P, ~690 kB) so that each output column is written in one
@@ -68,6 +73,7 @@
 // thread count as well.
 #include <Eigen/Core>
 #include <Eigen/LU>
+#include <functional>
 #include <memory>
 #include <string>
 #include <string_view>
@@ -133,11 +139,14 @@ class ExplicitRkFlow : public Flow {
     Eigen::MatrixXd dy, dy_next, dk, dV_dtheta;
     Eigen::MatrixXd dY, dY_next, dK, dDV_dtheta;
     Eigen::MatrixXd ds, dS;
-    // Adjoint record per stage (column n*S + i): s_i, S_i, DV(s_i), D2V(s_i).
-    Eigen::MatrixXd stage_s, stage_S, stage_DV, stage_D2V;
+    // Adjoint record per stage (column n*S + i): s_i, S_i, DV(s_i).
+    Eigen::MatrixXd stage_s, stage_S, stage_DV;
     // Adjoint and Newton scratch.
     Eigen::VectorXd y_bar, y_bar_out, s_bar, s_bar_next, k_bar, residual, step;
     Eigen::MatrixXd Y_bar, Y_bar_out, S_bar, S_bar_next, K_bar, DV_bar;
+    // FusedAdjoint: the cotangents of the current point.
+    Eigen::VectorXd point_z_bar;
+    Eigen::MatrixXd point_J_bar;
     Eigen::PartialPivLU<Eigen::MatrixXd> lu;
   };
 
@@ -201,6 +210,28 @@ class ExplicitRkFlow : public Flow {
                const Eigen::Ref<const Eigen::MatrixXd>& J_bar, Eigen::VectorXd* theta_bar,
                Eigen::MatrixXd* x_bar = nullptr) const;
 
+  // Cotangents of one point from that point's own forward results:
+  // cotangent(thread, i, z_i, J_i, z_bar_i, J_bar_i) with z_i (d) and J_i
+  // (d x d, column-major; null unless `jacobian`) writes z_bar_i (d) and,
+  // when `jacobian`, J_bar_i (d x d, zeroed before the call). Called
+  // concurrently for different points on the flow's threads; thread is in
+  // [0, options().num_threads), so that the caller can keep per-thread
+  // scratch (no allocation per point). It must write per-point or
+  // per-thread state only. Returning false aborts the sweep.
+  using PointCotangent = std::function<bool(int thread, int point, const double* z,
+                                            const double* J, double* z_bar, double* J_bar)>;
+
+  // Adjoint for a loss whose per-point cotangents depend on (z_i, J_i)
+  // (e.g. the velocity loss, given z* beforehand), in ONE forward sweep per
+  // point: forward (recording), cotangent, reverse, instead of Evaluate
+  // followed by Adjoint (which replays the forward sweep). Same theta_bar
+  // and x_bar as Adjoint with the z_bar, J_bar that cotangent produced, and
+  // the same bit-identical-for-any-thread-count chunked sum. Returns false
+  // (theta_bar then unspecified) when cotangent returned false for a point.
+  bool FusedAdjoint(const VectorField& field, const Eigen::Ref<const Eigen::MatrixXd>& x,
+                    bool jacobian, const PointCotangent& cotangent, Eigen::VectorXd* theta_bar,
+                    Eigen::MatrixXd* x_bar = nullptr) const;
+
  private:
   struct Tableau {
     int num_stages = 0;
@@ -210,7 +241,7 @@ class ExplicitRkFlow : public Flow {
 
   // One point, forward: results left in ws.y/Y/dy/dY. h may differ from
   // StepSize() (the inverse's initial guess uses -h). record: fill the
-  // adjoint record (DV always, D2V and S_i when want_J).
+  // adjoint record (s_i and DV always, S_i when want_J).
   template <int D>
   void ForwardSweep(const VectorField& field, const double* x, double h, bool want_J,
                bool want_dz, bool want_dJ, bool record, PointWorkspace& ws) const;
@@ -224,6 +255,12 @@ class ExplicitRkFlow : public Flow {
                    PointWorkspace& ws, InverseSummary* summary) const;
 
   void CheckWorkspace(const VectorField& field, const PointWorkspace& ws) const;
+  // Shared by Adjoint and FusedAdjoint: chunked, thread-count independent
+  // sum of per-point reverse sweeps. point(thread, i, ws, theta_bar_chunk)
+  // runs one point; returns false to abort.
+  template <typename PointBody>
+  bool ChunkedAdjoint(const VectorField& field, int num_points, Eigen::VectorXd* theta_bar,
+                      PointBody&& point) const;
 
   Options options_;
   Tableau tableau_;

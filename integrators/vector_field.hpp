@@ -63,6 +63,41 @@ class VectorField {
                                            const double* DV_bar,
                                            double* theta_bar,
                                            Workspace& workspace) const;
+
+  // Reverse mode through (V, DV) as functions of both s and theta:
+  //   s_bar     += DV^T v_bar + sum_ab DV_bar[a + d*b] dDV(a,b)/ds        (d)
+  //   theta_bar += (dV/dtheta)^T v_bar
+  //                + sum_ab DV_bar[a + d*b] dDV(a,b)/dtheta               (P)
+  // where dDV(a,b)/ds_c = D2V[a + d*b + d*d*c]. DV_bar may be null (treated
+  // as zero). s_bar has d entries, theta_bar P. This is what an adjoint
+  // integrator needs per stage; it never asks for D2V itself.
+  // The default evaluates DV and D2V (Evaluate; allocates when d > 4) and
+  // calls AccumulateParameterGradient. Fields override it when one reverse
+  // sweep gives both (MlpField: O(P), D2V never formed; LinearField: one
+  // feature pass).
+  virtual void AccumulateAdjoint(const double* s, const double* v_bar, const double* DV_bar,
+                                 double* s_bar, double* theta_bar,
+                                 Workspace& workspace) const;
+
+  // Optional reverse-mode tape. An adjoint integrator evaluates V and DV at
+  // states s_0 .. s_{n-1} and later runs AccumulateAdjoint at the same
+  // states; with a tape the field keeps its forward intermediates so that
+  // the reverse pass does not recompute them:
+  //   ws = NewTapeWorkspace(n)
+  //   EvaluateForTape(s_k, v, DV, k, ws)            (DV required: d x d)
+  //   AccumulateAdjointFromTape(s_k, ..., k, ws)    == AccumulateAdjoint(s_k, ...)
+  // valid while slot k's last EvaluateForTape was at s_k with the current
+  // parameters. A tape workspace also serves every other call. The
+  // defaults keep no tape: NewWorkspace(), Evaluate and AccumulateAdjoint
+  // (MlpField overrides all three; its record is ~6.6 kB per slot for
+  // [2, 50, 50, 2]).
+  virtual std::unique_ptr<Workspace> NewTapeWorkspace(int num_slots) const;
+  virtual void EvaluateForTape(const double* s, double* v, double* DV, int slot,
+                               Workspace& workspace) const;
+  virtual void AccumulateAdjointFromTape(const double* s, const double* v_bar,
+                                         const double* DV_bar, double* s_bar,
+                                         double* theta_bar, int slot,
+                                         Workspace& workspace) const;
 };
 
 }  // namespace diffeoflow

@@ -1,10 +1,13 @@
 #include "problems/demonstration_fit_problem.hpp"
 
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
 #include <Eigen/LU>
 #include <algorithm>
 #include <cassert>
 #include <cmath>
 #include <numeric>
+#include <vector>
 
 #include "integrators/errors.hpp"
 #include "integrators/explicit_rk_flow.hpp"
@@ -49,16 +52,59 @@ DemonstrationFitProblem::DemonstrationFitProblem(const DemonstrationSet& demonst
   if (options.loss == Loss::kTrajectory && latent.learnable()) {
     throw InputError("the trajectory loss does not support a learnable A");
   }
+  options.collocation.Validate();
   if (options.loss == Loss::kTrajectory) {
     int begin = 0;
     for (const auto& demo : demos_) {
-      ranges_.push_back({begin, static_cast<int>(demo.x.cols())});
+      blocks_.push_back({BlockKind::kData, begin, static_cast<int>(demo.x.cols())});
       begin += static_cast<int>(demo.x.cols());
     }
   } else {
     const int N = static_cast<int>(x_.cols());
     for (int begin = 0; begin < N; begin += options.points_per_block) {
-      ranges_.push_back({begin, std::min(options.points_per_block, N - begin)});
+      blocks_.push_back({BlockKind::kData, begin, std::min(options.points_per_block, N - begin)});
+    }
+  }
+  num_data_blocks_ = static_cast<int>(blocks_.size());
+
+  const CollocationOptions& collocation = options.collocation;
+  const auto* linear = dynamic_cast<const LinearField*>(field_.get());
+  bool smoothness_in_quadratic = false;
+  if (collocation.IsActive()) {
+    collocation_points_ = CollocationPoints(field.Dim(), collocation);
+    collocation_scale_ =
+        static_cast<double>(x_.cols()) / static_cast<double>(collocation_points_.cols());
+    if (linear != nullptr && collocation.HasSmoothness()) {
+      smoothness_in_quadratic = true;
+      Eigen::MatrixXd Q =
+          SmoothnessGram(*linear, collocation_points_, collocation, collocation_scale_);
+      Q.diagonal().array() += options.tikhonov;
+      Eigen::LLT<Eigen::MatrixXd> llt(Q);
+      if (llt.info() == Eigen::Success) {
+        quadratic_factor_ = llt.matrixL();
+      } else {
+        // Semi-definite (tikhonov = 0 and fewer collocation rows than
+        // features): Q = U S U^T = (U S^1/2)(U S^1/2)^T.
+        Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(Q);
+        quadratic_factor_ =
+            eigen.eigenvectors() * eigen.eigenvalues().cwiseMax(0.0).cwiseSqrt().asDiagonal();
+      }
+    }
+  }
+  if (options.tikhonov > 0.0 || smoothness_in_quadratic) {
+    blocks_.push_back({BlockKind::kQuadratic, 0, 0});
+  }
+  const int n_collocation = static_cast<int>(collocation_points_.cols());
+  if (collocation.HasSmoothness() && !smoothness_in_quadratic) {
+    for (int begin = 0; begin < n_collocation; begin += options.points_per_block) {
+      blocks_.push_back({BlockKind::kSmoothness, begin,
+                         std::min(options.points_per_block, n_collocation - begin)});
+    }
+  }
+  if (collocation.HasBarrier()) {
+    for (int begin = 0; begin < n_collocation; begin += options.points_per_block) {
+      blocks_.push_back({BlockKind::kBarrier, begin,
+                         std::min(options.points_per_block, n_collocation - begin)});
     }
   }
 }
@@ -67,18 +113,35 @@ int DemonstrationFitProblem::NumParameters() const {
   return field_->NumParameters() + latent_.NumParameters();
 }
 
-int DemonstrationFitProblem::NumBlocks() const {
-  return NumDataBlocks() + (HasTikhonovBlock() ? 1 : 0);
+int DemonstrationFitProblem::NumBlocks() const { return static_cast<int>(blocks_.size()); }
+
+int DemonstrationFitProblem::SmoothnessRowsPerPoint() const {
+  const int d = field_->Dim();
+  return (options_.collocation.dv_weight > 0.0 ? d * d : 0) +
+         (options_.collocation.v_weight > 0.0 ? d : 0);
 }
 
 int DemonstrationFitProblem::BlockSize(int block) const {
-  if (block == NumDataBlocks()) return field_->NumParameters();
-  return ranges_[block].count * field_->Dim();
+  const Block& b = blocks_[block];
+  switch (b.kind) {
+    case BlockKind::kData: return b.count * field_->Dim();
+    case BlockKind::kQuadratic: return field_->NumParameters();
+    case BlockKind::kSmoothness: return b.count * SmoothnessRowsPerPoint();
+    case BlockKind::kBarrier: return b.count;
+  }
+  return 0;
 }
 
 std::string DemonstrationFitProblem::BlockName(int block) const {
-  if (block == NumDataBlocks()) return "tikhonov";
-  return ToString(options_.loss) + "[" + std::to_string(block) + "]";
+  const Block& b = blocks_[block];
+  const std::string index = "[" + std::to_string(block) + "]";
+  switch (b.kind) {
+    case BlockKind::kData: return ToString(options_.loss) + index;
+    case BlockKind::kQuadratic: return "quadratic";
+    case BlockKind::kSmoothness: return "smoothness" + index;
+    case BlockKind::kBarrier: return "barrier" + index;
+  }
+  return "unknown";
 }
 
 Eigen::VectorXd DemonstrationFitProblem::InitialParameters() const {
@@ -87,41 +150,153 @@ Eigen::VectorXd DemonstrationFitProblem::InitialParameters() const {
   return theta;
 }
 
+void DemonstrationFitProblem::EvaluateQuadratic(const double* theta, double* residuals,
+                                                Eigen::MatrixXd* jacobian) const {
+  const int P = NumParameters();
+  const int P_field = field_->NumParameters();
+  if (quadratic_factor_.size() == 0) {
+    const double weight = std::sqrt(options_.tikhonov);
+    for (int p = 0; p < P_field; ++p) residuals[p] = weight * theta[p];
+    if (jacobian) {
+      jacobian->setZero(P_field, P);
+      jacobian->leftCols(P_field).diagonal().setConstant(weight);
+    }
+    return;
+  }
+  const int d = field_->Dim();
+  const int m = static_cast<int>(quadratic_factor_.rows());
+  const Eigen::Map<const Eigen::MatrixXd> Wt(theta, d, m);
+  // Residual d*j + c = (W^T L)(c, j) = sum_i L(i, j) W(i, c).
+  Eigen::Map<Eigen::MatrixXd>(residuals, d, m).noalias() = Wt * quadratic_factor_;
+  if (jacobian) {
+    jacobian->setZero(P_field, P);
+    for (int j = 0; j < m; ++j) {
+      for (int i = 0; i < m; ++i) {
+        const double value = quadratic_factor_(i, j);
+        if (value == 0.0) continue;
+        for (int c = 0; c < d; ++c) (*jacobian)(d * j + c, d * i + c) = value;
+      }
+    }
+  }
+}
+
+void DemonstrationFitProblem::EvaluateSmoothness(const PointRange& range, const VectorField& field,
+                                                 double* residuals,
+                                                 Eigen::MatrixXd* jacobian) const {
+  const int d = field.Dim();
+  const int P = NumParameters();
+  const int P_field = field.NumParameters();
+  const int rows_per_point = SmoothnessRowsPerPoint();
+  const double dv_scale = std::sqrt(options_.collocation.dv_weight * collocation_scale_);
+  const double v_scale = std::sqrt(options_.collocation.v_weight * collocation_scale_);
+  const bool with_dv = options_.collocation.dv_weight > 0.0;
+  const bool with_v = options_.collocation.v_weight > 0.0;
+  auto workspace = field.NewWorkspace();
+  Eigen::VectorXd v(d);
+  Eigen::MatrixXd DV(d, d);
+  Eigen::MatrixXd dV_dtheta, dDV_dtheta;
+  if (jacobian) {
+    jacobian->setZero(range.count * rows_per_point, P);
+    dV_dtheta.resize(d, P_field);
+    dDV_dtheta.resize(d * d, P_field);
+  }
+  for (int k = 0; k < range.count; ++k) {
+    const double* s = collocation_points_.col(range.begin + k).data();
+    field.Evaluate(s, v.data(), DV.data(), nullptr, *workspace);
+    double* r = residuals + k * rows_per_point;
+    int row = k * rows_per_point;
+    if (jacobian) {
+      field.ParameterJacobian(s, with_v ? dV_dtheta.data() : nullptr,
+                              with_dv ? dDV_dtheta.data() : nullptr, *workspace);
+    }
+    if (with_dv) {
+      for (int ab = 0; ab < d * d; ++ab) r[ab] = dv_scale * DV.data()[ab];
+      if (jacobian) jacobian->block(row, 0, d * d, P_field) = dv_scale * dDV_dtheta;
+      r += d * d;
+      row += d * d;
+    }
+    if (with_v) {
+      for (int a = 0; a < d; ++a) r[a] = v_scale * v[a];
+      if (jacobian) jacobian->block(row, 0, d, P_field) = v_scale * dV_dtheta;
+    }
+  }
+}
+
+void DemonstrationFitProblem::EvaluateBarrier(const PointRange& range, const VectorField& field,
+                                              double* residuals,
+                                              Eigen::MatrixXd* jacobian) const {
+  const int d = field.Dim();
+  const int P = NumParameters();
+  const int P_field = field.NumParameters();
+  const double scale = std::sqrt(options_.collocation.barrier_weight * collocation_scale_);
+  const double floor = options_.collocation.det_floor;
+  const auto points = collocation_points_.middleCols(range.begin, range.count);
+  FlowRequest request;
+  request.jacobian = true;
+  FlowOutputs out;
+  flow_.Evaluate(field, points, request, &out);
+  Eigen::MatrixXd cofactors(d, d);
+  if (jacobian) {
+    jacobian->setZero(range.count, P);
+    // The barrier is inactive almost everywhere in a good fit: pay for the
+    // sensitivities only when some point of the block is below the floor.
+    bool active = false;
+    for (int k = 0; k < range.count && !active; ++k) {
+      active = DeterminantAndCofactors(out.J.col(k).data(), d, cofactors.data()) < floor;
+    }
+    if (active) {
+      request.parameter_sensitivities = true;
+      flow_.Evaluate(field, points, request, &out);
+    }
+  }
+  for (int k = 0; k < range.count; ++k) {
+    const double det = DeterminantAndCofactors(out.J.col(k).data(), d, cofactors.data());
+    const double gap = floor - det;
+    residuals[k] = gap > 0.0 ? scale * gap : 0.0;
+    if (!jacobian || gap <= 0.0) continue;
+    for (int b = 0; b < d; ++b) {
+      for (int a = 0; a < d; ++a) {
+        jacobian->block(k, 0, 1, P_field).noalias() -=
+            (scale * cofactors(a, b)) * out.dJ_dtheta.row(d * d * k + a + d * b);
+      }
+    }
+  }
+}
+
 bool DemonstrationFitProblem::EvaluateBlock(int block, const double* theta, double* residuals,
                                             double* jacobian_row_major) const {
   const int P = NumParameters();
   const int P_field = field_->NumParameters();
   const int rows = BlockSize(block);
-  if (block == NumDataBlocks()) {
-    const double weight = std::sqrt(options_.tikhonov);
-    for (int p = 0; p < P_field; ++p) residuals[p] = weight * theta[p];
-    if (jacobian_row_major) {
-      Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> jac(
-          jacobian_row_major, rows, P);
-      jac.setZero();
-      jac.leftCols(P_field).diagonal().setConstant(weight);
-    }
-    return true;
-  }
-  std::unique_ptr<VectorField> field = field_->Clone();
-  field->SetParameters(Eigen::Map<const Eigen::VectorXd>(theta, P_field));
-  LatentDynamics latent = latent_;
-  latent.SetParameters(Eigen::Map<const Eigen::VectorXd>(theta + P_field, latent.NumParameters()));
   Eigen::MatrixXd jacobian;
+  Eigen::MatrixXd* wanted = jacobian_row_major ? &jacobian : nullptr;
+  const Block& b = blocks_[block];
   try {
-    switch (options_.loss) {
-      case Loss::kVelocity:
-        EvaluateVelocity(ranges_[block], *field, latent, residuals,
-                         jacobian_row_major ? &jacobian : nullptr);
-        break;
-      case Loss::kLatent:
-        EvaluateLatent(ranges_[block], *field, latent, residuals,
-                       jacobian_row_major ? &jacobian : nullptr);
-        break;
-      case Loss::kTrajectory:
-        EvaluateTrajectory(block, *field, latent, residuals,
-                           jacobian_row_major ? &jacobian : nullptr);
-        break;
+    if (b.kind == BlockKind::kQuadratic) {
+      EvaluateQuadratic(theta, residuals, wanted);
+    } else {
+      std::unique_ptr<VectorField> field = field_->Clone();
+      field->SetParameters(Eigen::Map<const Eigen::VectorXd>(theta, P_field));
+      LatentDynamics latent = latent_;
+      latent.SetParameters(
+          Eigen::Map<const Eigen::VectorXd>(theta + P_field, latent.NumParameters()));
+      if (b.kind == BlockKind::kSmoothness) {
+        EvaluateSmoothness(Range(block), *field, residuals, wanted);
+      } else if (b.kind == BlockKind::kBarrier) {
+        EvaluateBarrier(Range(block), *field, residuals, wanted);
+      } else {
+        switch (options_.loss) {
+          case Loss::kVelocity:
+            EvaluateVelocity(Range(block), *field, latent, residuals, wanted);
+            break;
+          case Loss::kLatent:
+            EvaluateLatent(Range(block), *field, latent, residuals, wanted);
+            break;
+          case Loss::kTrajectory:
+            EvaluateTrajectory(block, *field, latent, residuals, wanted);
+            break;
+        }
+      }
     }
   } catch (const NumericalError&) {
     // A folded map or a failed integration: the solver rejects this theta.
@@ -162,22 +337,33 @@ bool DemonstrationFitProblem::VelocityCostAndGradientAdjoint(const std::vector<i
   *cost = 0.0;
 
   // A block listed twice counts twice, as in the default J^T r sum.
-  int n = 0;
-  int tikhonov_count = 0;
+  int n = 0;          // data points
+  int n_barrier = 0;  // barrier collocation points
+  std::vector<int> smoothness;
   for (int b : chosen) {
     assert(b >= 0 && b < NumBlocks());
-    if (b == NumDataBlocks()) {
-      ++tikhonov_count;
-    } else {
-      n += ranges_[b].count;
+    switch (blocks_[b].kind) {
+      case BlockKind::kData: n += blocks_[b].count; break;
+      case BlockKind::kBarrier: n_barrier += blocks_[b].count; break;
+      case BlockKind::kSmoothness: smoothness.push_back(b); break;
+      case BlockKind::kQuadratic: {
+        Eigen::VectorXd r(P_field);
+        EvaluateQuadratic(theta, r.data(), nullptr);
+        *cost += 0.5 * r.squaredNorm();
+        if (quadratic_factor_.size() == 0) {
+          grad.head(P_field) += std::sqrt(options_.tikhonov) * r;
+        } else {
+          const int m = static_cast<int>(quadratic_factor_.rows());
+          Eigen::Map<Eigen::MatrixXd>(grad.data(), d, m).noalias() +=
+              Eigen::Map<const Eigen::MatrixXd>(r.data(), d, m) * quadratic_factor_.transpose();
+        }
+        break;
+      }
     }
   }
-  if (tikhonov_count > 0) {
-    const Eigen::Map<const Eigen::VectorXd> theta_field(theta, P_field);
-    *cost += tikhonov_count * 0.5 * options_.tikhonov * theta_field.squaredNorm();
-    grad.head(P_field) += (tikhonov_count * options_.tikhonov) * theta_field;
+  if (n == 0 && n_barrier == 0 && smoothness.empty()) {
+    return std::isfinite(*cost) && grad.allFinite();
   }
-  if (n == 0) return std::isfinite(*cost) && grad.allFinite();
 
   std::unique_ptr<VectorField> field = field_->Clone();
   field->SetParameters(Eigen::Map<const Eigen::VectorXd>(theta, P_field));
@@ -185,57 +371,121 @@ bool DemonstrationFitProblem::VelocityCostAndGradientAdjoint(const std::vector<i
   latent.SetParameters(Eigen::Map<const Eigen::VectorXd>(theta + P_field, latent.NumParameters()));
   const Eigen::MatrixXd& A = latent.A();
 
-  Eigen::MatrixXd points(d, n + 1);
+  if (!smoothness.empty()) {
+    const double dv_weight = options_.collocation.dv_weight * collocation_scale_;
+    const double v_weight = options_.collocation.v_weight * collocation_scale_;
+    auto workspace = field->NewWorkspace();
+    Eigen::VectorXd v(d), v_bar(d), theta_bar = Eigen::VectorXd::Zero(P_field);
+    Eigen::MatrixXd DV(d, d), DV_bar(d, d);
+    for (int b : smoothness) {
+      for (int k = 0; k < blocks_[b].count; ++k) {
+        const double* s = collocation_points_.col(blocks_[b].begin + k).data();
+        field->Evaluate(s, v.data(), DV.data(), nullptr, *workspace);
+        *cost += 0.5 * (dv_weight * DV.squaredNorm() + v_weight * v.squaredNorm());
+        v_bar = v_weight * v;
+        DV_bar = dv_weight * DV;
+        field->AccumulateParameterGradient(s, v_bar.data(), DV_bar.data(), theta_bar.data(),
+                                           *workspace);
+      }
+    }
+    grad.head(P_field) += theta_bar;
+  }
+  if (n == 0 && n_barrier == 0) return std::isfinite(*cost) && grad.allFinite();
+
+  // Columns: the data points, then the barrier points.
+  const int n_points = n + n_barrier;
+  Eigen::MatrixXd points(d, n_points);
   Eigen::MatrixXd x_dot(d, n);
   int column = 0;
+  int barrier_column = n;
   for (int b : chosen) {
-    if (b == NumDataBlocks()) continue;
-    const PointRange& range = ranges_[b];
-    points.middleCols(column, range.count) = x_.middleCols(range.begin, range.count);
-    x_dot.middleCols(column, range.count) = x_dot_.middleCols(range.begin, range.count);
-    column += range.count;
+    const Block& block = blocks_[b];
+    if (block.kind == BlockKind::kData) {
+      points.middleCols(column, block.count) = x_.middleCols(block.begin, block.count);
+      x_dot.middleCols(column, block.count) = x_dot_.middleCols(block.begin, block.count);
+      column += block.count;
+    } else if (block.kind == BlockKind::kBarrier) {
+      points.middleCols(barrier_column, block.count) =
+          collocation_points_.middleCols(block.begin, block.count);
+      barrier_column += block.count;
+    }
   }
-  points.col(n) = goal_;
 
   try {
-    FlowOutputs out;
-    FlowRequest request;
-    request.jacobian = true;
-    request.parameter_sensitivities = false;
-    flow.Evaluate(*field, points, request, &out);
+    // z* first, so that each point's cotangent can be formed right after
+    // its own forward sweep inside FusedAdjoint (one sweep per point instead
+    // of Evaluate followed by Adjoint's replay).
+    ExplicitRkFlow::PointWorkspace goal_workspace = flow.NewPointWorkspace(*field);
+    Eigen::VectorXd z_star(d);
+    flow.EvaluatePoint(*field, goal_.data(), z_star.data(), nullptr, goal_workspace);
 
-    Eigen::MatrixXd z_bar(d, n + 1);
-    // The goal's J does not enter C: its J_bar column stays zero.
-    Eigen::MatrixXd J_bar = Eigen::MatrixXd::Zero(d * d, n + 1);
-    Eigen::MatrixXd A_bar = Eigen::MatrixXd::Zero(d, d);
-    z_bar.col(n).setZero();
-    // Per-point scratch, sized once: the loop below does not allocate.
-    Eigen::MatrixXd J(d, d);
-    Eigen::PartialPivLU<Eigen::MatrixXd> lu(d);
-    Eigen::VectorXd e(d), u(d), g(d), r(d), u_bar(d), e_bar(d);
-    const Eigen::VectorXd z_star = out.z.col(n);
-    double point_cost = 0.0;
-    for (int i = 0; i < n; ++i) {
-      J = Eigen::Map<const Eigen::MatrixXd>(out.J.col(i).data(), d, d);
-      lu.compute(J);
-      if (IsSingularJacobian(J, lu.determinant())) return false;
-      e = out.z.col(i) - z_star;
-      u.noalias() = A * e;
-      g = lu.solve(u);
-      r = x_dot.col(i) + g;  // xdot - f with f = -g
-      point_cost += 0.5 * r.squaredNorm();
-      u_bar = lu.transpose().solve(r);
-      Eigen::Map<Eigen::MatrixXd>(J_bar.col(i).data(), d, d).noalias() = -u_bar * g.transpose();
-      e_bar.noalias() = A.transpose() * u_bar;
-      z_bar.col(i) = e_bar;
-      z_bar.col(n) -= e_bar;
-      A_bar.noalias() += u_bar * e.transpose();
-    }
-    *cost += point_cost;
-
+    // Per-point results, summed afterwards in point order (bit-identical for
+    // any thread count); per-thread scratch, so no allocation per point.
+    struct Scratch {
+      explicit Scratch(int d) : J(d, d), cofactors(d, d), lu(d), e(d), u(d), g(d), r(d), u_bar(d) {}
+      Eigen::MatrixXd J, cofactors;
+      Eigen::PartialPivLU<Eigen::MatrixXd> lu;
+      Eigen::VectorXd e, u, g, r, u_bar;
+    };
+    std::vector<Scratch> scratch(flow.options().num_threads, Scratch(d));
+    Eigen::VectorXd point_cost = Eigen::VectorXd::Zero(n_points);
+    Eigen::MatrixXd e_bar_all = Eigen::MatrixXd::Zero(d, n), u_bar_all(d, n), e_all(d, n);
+    const double barrier_weight = options_.collocation.barrier_weight * collocation_scale_;
+    const double det_floor = options_.collocation.det_floor;
+    auto cotangent = [&](int t, int i, const double* z, const double* J_data, double* z_bar,
+                         double* J_bar) {
+      Scratch& s = scratch[t];
+      Eigen::Map<Eigen::VectorXd> zb(z_bar, d);
+      Eigen::Map<Eigen::MatrixXd> Jb(J_bar, d, d);
+      if (i >= n) {
+        // A barrier point: only its det J enters C.
+        zb.setZero();
+        const double gap =
+            det_floor - DeterminantAndCofactors(J_data, d, s.cofactors.data());
+        if (gap > 0.0) {
+          point_cost[i] = 0.5 * barrier_weight * gap * gap;
+          Jb = (-barrier_weight * gap) * s.cofactors;
+        } else {
+          Jb.setZero();
+        }
+        return true;
+      }
+      s.J = Eigen::Map<const Eigen::MatrixXd>(J_data, d, d);
+      s.lu.compute(s.J);
+      if (IsSingularJacobian(s.J, s.lu.determinant())) return false;
+      s.e = Eigen::Map<const Eigen::VectorXd>(z, d) - z_star;
+      s.u.noalias() = A * s.e;
+      s.g = s.lu.solve(s.u);
+      s.r = x_dot.col(i) + s.g;  // xdot - f with f = -g
+      point_cost[i] = 0.5 * s.r.squaredNorm();
+      s.u_bar = s.lu.transpose().solve(s.r);
+      Jb.noalias() = -s.u_bar * s.g.transpose();
+      zb.noalias() = A.transpose() * s.u_bar;  // z_bar_i = e_bar_i
+      e_bar_all.col(i) = zb;
+      u_bar_all.col(i) = s.u_bar;
+      e_all.col(i) = s.e;
+      return true;
+    };
     Eigen::VectorXd theta_bar;
-    flow.Adjoint(*field, points, z_bar, J_bar, &theta_bar);
+    if (!flow.FusedAdjoint(*field, points, /*jacobian=*/true, cotangent, &theta_bar)) {
+      return false;  // a singular J at some data point
+    }
+    Eigen::VectorXd z_star_bar = Eigen::VectorXd::Zero(d);
+    Eigen::MatrixXd A_bar = Eigen::MatrixXd::Zero(d, d);
+    for (int i = 0; i < n; ++i) {
+      z_star_bar -= e_bar_all.col(i);
+      A_bar.noalias() += u_bar_all.col(i) * e_all.col(i).transpose();
+    }
+    double point_cost_sum = 0.0;
+    for (int i = 0; i < n_points; ++i) point_cost_sum += point_cost[i];
+    *cost += point_cost_sum;
     grad.head(P_field) += theta_bar;
+    if (n > 0) {
+      // The goal's adjoint: z* enters every e_i; its J does not enter C.
+      Eigen::VectorXd theta_bar_goal;
+      flow.Adjoint(*field, goal_, z_star_bar, Eigen::MatrixXd(), &theta_bar_goal);
+      grad.head(P_field) += theta_bar_goal;
+    }
     for (int k = 0; k < latent.NumParameters(); ++k) {
       grad[P_field + k] += (A_bar.array() * latent.DerivativeOfA(k).array()).sum();
     }

@@ -27,22 +27,43 @@
 //   e_bar_i = A^T u_bar_i
 //   z_bar_i = e_bar_i,   z*_bar = -sum_i e_bar_i
 //   A_bar   = sum_i u_bar_i e_i^T,   dC/dl_k = <A_bar, dA/dl_k>  (learnable A)
-//   dC/dtheta_field = ExplicitRkFlow::Adjoint(points, z_bar, J_bar)
-//                     + tikhonov theta_field      (when the Tikhonov block is chosen)
-// where points = the chosen blocks' x_i with the goal appended as the last
-// column (its J_bar column is zero). Cost: one batch forward pass for z, J,
-// and one Adjoint call (which replays the forward sweep per point), so that
-// no dz/dtheta, dJ/dtheta ((d + d^2) x P per point) is formed or stored;
-// measured ~10x faster than the default for the MLP [2, 50, 50, 2]
-// (experiments/benchmarks/fit_problem_benchmark.cpp). Threads: the flow's num_threads, over points, inside
-// Evaluate and Adjoint; the result is bit-identical for any thread count.
+//   dC/dtheta_field = sum_i (dz_i/dtheta)^T z_bar_i + (dJ_i/dtheta)^T J_bar_i
+//                     + (dz*/dtheta)^T z*_bar + (the quadratic block's J^T r)
+// computed by ExplicitRkFlow::FusedAdjoint: z* first (one point), then per
+// point one forward sweep, the cotangent above from that sweep's z_i, J_i,
+// and the reverse sweep, so no dz/dtheta, dJ/dtheta ((d + d^2) x P per
+// point) is formed or stored and the forward sweep runs once; then z*_bar
+// through Adjoint for the goal alone. Threads: the flow's num_threads, over
+// points; the result is bit-identical for any thread count (per-point costs
+// and cotangent parts are summed in point order).
 // Other losses and flows use FitProblem's default J^T r.
 //
-// Blocks: R1 and R2 split the stacked points into chunks of
-// points_per_block; R3 has one block per demonstration; the Tikhonov block
-// comes last. Each block evaluates the flow on its own points and the goal,
-// so blocks are independent and Ceres may evaluate them concurrently: give
-// the problem a single-threaded flow when the solver uses several threads.
+// Off-data regularisation (problems/collocation.hpp), with c = N / n:
+//   smoothness  dv_weight c/2 sum_k |DV(s_k)|_F^2 + v_weight c/2 sum_k |V(s_k)|^2
+//   barrier     barrier_weight c/2 sum_k max(0, det_floor - det J(s_k))^2
+// For a linear field the smoothness term is quadratic in W and joins the
+// Tikhonov term in ONE block, "quadratic": with Q the collocation Gram
+// (SmoothnessGram) and tikhonov I + Q = L L^T (Cholesky; a symmetric
+// eigendecomposition if that fails), its residuals are the d x m matrix
+// W^T L, so 1/2 |W^T L|_F^2 = tikhonov/2 |W|^2 + 1/2 sum_c W_c^T Q W_c, at
+// the Tikhonov block's cost (P rows) and without running the flow. For other
+// fields the quadratic block is sqrt(tikhonov) theta_field and the
+// smoothness term has blocks of its own (rows sqrt(dv_weight c) DV(s_k) and
+// sqrt(v_weight c) V(s_k), Jacobians from the field's ParameterJacobian).
+// The barrier's blocks run the flow with sensitivities at their points.
+// In the adjoint gradient the smoothness blocks use the field's
+// AccumulateParameterGradient (v_bar = v_weight c V, DV_bar = dv_weight c DV)
+// and the barrier adds J_bar = -barrier_weight c max(0, det_floor - det J)
+// cof(J) at its points to the same Adjoint call.
+//
+// Blocks, in order: data (R1 and R2 split the stacked points into chunks of
+// points_per_block; R3 has one block per demonstration), "quadratic" (when
+// tikhonov > 0 or a linear field has smoothness weights), "smoothness[k]"
+// (fields that are not linear), "barrier[k]"; collocation blocks hold
+// points_per_block points each. Each block evaluates the flow on its own
+// points (and the goal), so blocks are independent and Ceres may evaluate
+// them concurrently: give the problem a single-threaded flow when the solver
+// uses several threads.
 #include <Eigen/Core>
 #include <memory>
 #include <string>
@@ -50,6 +71,7 @@
 
 #include "integrators/flow.hpp"
 #include "integrators/vector_field.hpp"
+#include "problems/collocation.hpp"
 #include "problems/demonstrations.hpp"
 #include "problems/fit_problem.hpp"
 #include "problems/natural_gradient_system.hpp"
@@ -67,6 +89,7 @@ struct DemonstrationFitOptions {
   Loss loss = Loss::kVelocity;
   int points_per_block = 64;  // R1, R2
   double tikhonov = 0.0;      // weight of |theta_field|^2 / 2
+  CollocationOptions collocation;  // off-data regularisation (inactive by default)
 };
 
 class DemonstrationFitProblem : public FitProblem {
@@ -94,12 +117,24 @@ class DemonstrationFitProblem : public FitProblem {
   int NumFieldParameters() const { return field_->NumParameters(); }
 
  private:
+  enum class BlockKind { kData, kQuadratic, kSmoothness, kBarrier };
+  struct Block {
+    BlockKind kind;
+    int begin;  // first data point (kData) or collocation point
+    int count;  // points (kQuadratic: 0)
+  };
   struct PointRange {
     int begin;
     int count;
   };
-  int NumDataBlocks() const { return static_cast<int>(ranges_.size()); }
-  bool HasTikhonovBlock() const { return options_.tikhonov > 0.0; }
+
+  PointRange Range(int block) const { return {blocks_[block].begin, blocks_[block].count}; }
+  int SmoothnessRowsPerPoint() const;
+  void EvaluateQuadratic(const double* theta, double* residuals, Eigen::MatrixXd* jacobian) const;
+  void EvaluateSmoothness(const PointRange& range, const VectorField& field, double* residuals,
+                          Eigen::MatrixXd* jacobian) const;
+  void EvaluateBarrier(const PointRange& range, const VectorField& field, double* residuals,
+                       Eigen::MatrixXd* jacobian) const;
   void EvaluateVelocity(const PointRange& range, const VectorField& field,
                         const LatentDynamics& latent, double* residuals,
                         Eigen::MatrixXd* jacobian) const;
@@ -107,7 +142,7 @@ class DemonstrationFitProblem : public FitProblem {
                       const LatentDynamics& latent, double* residuals,
                       Eigen::MatrixXd* jacobian) const;
   // The velocity loss's adjoint gradient (see header comment); chosen
-  // holds block indices, possibly including the Tikhonov block.
+  // holds block indices of any kind.
   bool VelocityCostAndGradientAdjoint(const std::vector<int>& chosen, const ExplicitRkFlow& flow,
                                       const double* theta, double* cost, double* gradient) const;
   void EvaluateTrajectory(int demo, const VectorField& field, const LatentDynamics& latent,
@@ -121,7 +156,13 @@ class DemonstrationFitProblem : public FitProblem {
   Eigen::MatrixXd x_;      // d x N stacked positions
   Eigen::MatrixXd x_dot_;  // d x N stacked velocities
   std::vector<Demonstration> demos_;
-  std::vector<PointRange> ranges_;  // one per data block
+  std::vector<Block> blocks_;
+  int num_data_blocks_ = 0;
+  Eigen::MatrixXd collocation_points_;  // d x n
+  double collocation_scale_ = 0.0;      // c = N / n
+  // The quadratic block's factor: L (m x m) for a linear field with
+  // smoothness weights; empty for sqrt(tikhonov) theta_field.
+  Eigen::MatrixXd quadratic_factor_;
 };
 
 }  // namespace diffeoflow

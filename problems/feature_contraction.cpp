@@ -1,3 +1,7 @@
+// The avx512f clone's target enables FMA: contraction stays off so that
+// every clone rounds identically.
+#pragma GCC optimize("fp-contract=off")
+
 #include "problems/feature_contraction.hpp"
 
 namespace diffeoflow {
@@ -63,9 +67,9 @@ inline __attribute__((always_inline)) void ContractGeneric(int d, int m, const d
 
 }  // namespace
 
-// The AVX2 clone widens the lane loops; without FMA both clones round
-// identically (the lane structure fixes the summation order).
-__attribute__((target_clones("avx2", "default")))
+// The AVX2 and AVX-512 clones widen the lane loops; without FMA all clones
+// round identically (the lane structure fixes the summation order).
+__attribute__((target_clones("avx512f", "avx2", "default")))
 void ContractFeatures(int d, int m, const double* theta, const double* p, const double* q,
                       const double* X, double scale_v, double scale_dv, double* v, double* DV) {
   switch (d) {

@@ -68,4 +68,27 @@ void LinearField::AccumulateParameterGradient(const double* s, const double* v_b
   }
 }
 
+void LinearField::AccumulateAdjoint(const double* s, const double* v_bar, const double* DV_bar,
+                                    double* s_bar, double* theta_bar,
+                                    VectorField::Workspace& workspace) const {
+  auto& ws = static_cast<FeatureWorkspace&>(workspace);
+  Features(s, ws.phi.data(), ws.Dphi.data(), DV_bar ? ws.D2phi.data() : nullptr, workspace);
+  const auto Wt = WeightsTransposed();
+  const Eigen::Map<const Eigen::VectorXd> vb(v_bar, d_);
+  Eigen::Map<Eigen::VectorXd> sb(s_bar, d_);
+  Eigen::Map<Eigen::MatrixXd> Wt_bar(theta_bar, d_, m_);
+  // s_bar += Dphi^T (W v_bar) = DV^T v_bar.
+  ws.w_v.noalias() = Wt.transpose() * vb;
+  sb.noalias() += ws.Dphi.transpose() * ws.w_v;
+  Wt_bar.noalias() += vb * ws.phi.transpose();
+  if (!DV_bar) return;
+  const Eigen::Map<const Eigen::MatrixXd> DVb(DV_bar, d_, d_);
+  // s_bar_c += sum_ib (W DV_bar)_ib D2phi_ibc = sum_ab DV_bar_ab D2V_abc.
+  ws.W_DV.noalias() = Wt.transpose() * DVb;
+  for (int c = 0; c < d_; ++c) {
+    for (int b = 0; b < d_; ++b) sb[c] += ws.D2phi.col(b + d_ * c).dot(ws.W_DV.col(b));
+  }
+  Wt_bar.noalias() += DVb * ws.Dphi.transpose();
+}
+
 }  // namespace diffeoflow

@@ -9,7 +9,9 @@
 //   D2V_abc  = sum_i W_ia D2phi_ibc
 //   dV_a/dW_ic    = [a == c] phi_i
 //   dDV_ab/dW_ic  = [a == c] Dphi_ib
-// Reverse mode: W_bar += phi v_bar^T + Dphi DV_bar^T.
+// Reverse mode: W_bar += phi v_bar^T + Dphi DV_bar^T, and for the state
+//   s_bar_c += sum_i (W v_bar)_i Dphi_ic + sum_ibc (W DV_bar)_ib D2phi_ibc
+// (AccumulateAdjoint: one feature pass for both).
 //
 // Parameter layout: theta[d*i + c] = W(i, c), so Map<MatrixXd>(theta, d, m)
 // is W^T and the d weights of feature i are contiguous.
@@ -27,10 +29,17 @@ class LinearField : public VectorField {
   class FeatureWorkspace : public VectorField::Workspace {
    public:
     FeatureWorkspace(int num_features, int dim)
-        : phi(num_features), Dphi(num_features, dim), D2phi(num_features, dim * dim) {}
+        : phi(num_features),
+          Dphi(num_features, dim),
+          D2phi(num_features, dim * dim),
+          w_v(num_features),
+          W_DV(num_features, dim) {}
     Eigen::VectorXd phi;
     Eigen::MatrixXd Dphi;
     Eigen::MatrixXd D2phi;
+    // AccumulateAdjoint scratch: W v_bar (m) and W DV_bar (m x d).
+    Eigen::VectorXd w_v;
+    Eigen::MatrixXd W_DV;
   };
 
   LinearField(int dim, int num_features);
@@ -60,6 +69,9 @@ class LinearField : public VectorField {
   void AccumulateParameterGradient(const double* s, const double* v_bar,
                                    const double* DV_bar, double* theta_bar,
                                    VectorField::Workspace& workspace) const override;
+  void AccumulateAdjoint(const double* s, const double* v_bar, const double* DV_bar,
+                         double* s_bar, double* theta_bar,
+                         VectorField::Workspace& workspace) const override;
 
  protected:
   int d_;

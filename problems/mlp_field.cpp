@@ -1,5 +1,6 @@
 #include "problems/mlp_field.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 #include <stdexcept>
@@ -9,31 +10,46 @@
 
 namespace diffeoflow {
 
+// Forward intermediates at one state, per layer l = 0..L: [a_l | T_l],
+// [z_l | Z_l], elu'(z_l), elu''(z_l).
+struct MlpForwardRecord {
+  explicit MlpForwardRecord(const std::vector<int>& layers) {
+    const int d = layers.front();
+    for (int n : layers) {
+      A.emplace_back(n, 1 + d);
+      Zc.emplace_back(n, 1 + d);
+      elu1.emplace_back(n);
+      elu2.emplace_back(n);
+    }
+  }
+  std::vector<Eigen::MatrixXd> A, Zc;
+  std::vector<Eigen::VectorXd> elu1, elu2;
+};
+
 class MlpField::MlpWorkspace final : public VectorField::Workspace {
  public:
-  explicit MlpWorkspace(const std::vector<int>& layers) {
+  MlpWorkspace(const std::vector<int>& layers, int tape_slots) : current(layers) {
     const int d = layers.front();
     const int L = static_cast<int>(layers.size()) - 1;
     P = 0;
     for (int l = 0; l <= L; ++l) {
       const int n = layers[l];
-      A.emplace_back(n, 1 + d);
-      Zc.emplace_back(n, 1 + d);
       A_bar.emplace_back(n, 1 + d);
       Z_bar.emplace_back(n, 1 + d);
-      elu1.emplace_back(n);
-      elu2.emplace_back(n);
       H.emplace_back(n, d * d);
       G.emplace_back(n, d * d);
       if (l > 0) P += n * (layers[l - 1] + 1);
     }
     grad.resize(P);
+    tape.reserve(tape_slots);
+    for (int k = 0; k < tape_slots; ++k) tape.emplace_back(layers);
   }
   int P;
-  // Per layer l = 0..L: [a_l | T_l], [z_l | Z_l], their adjoints, elu', elu'',
-  // second derivatives H_l and G_l (pre-activation).
-  std::vector<Eigen::MatrixXd> A, Zc, A_bar, Z_bar;
-  std::vector<Eigen::VectorXd> elu1, elu2;
+  MlpForwardRecord current;         // every call but the tape's
+  std::vector<MlpForwardRecord> tape;  // EvaluateForTape slots
+  // Per layer: adjoints of [a_l | T_l] and [z_l | Z_l], second derivatives
+  // H_l and G_l (pre-activation).
+  std::vector<Eigen::MatrixXd> A_bar, Z_bar;
   std::vector<Eigen::MatrixXd> H, G;
   Eigen::VectorXd grad;
 };
@@ -85,25 +101,29 @@ void MlpField::SetParameters(const Eigen::Ref<const Eigen::VectorXd>& theta) {
 std::unique_ptr<VectorField> MlpField::Clone() const { return std::make_unique<MlpField>(*this); }
 
 std::unique_ptr<VectorField::Workspace> MlpField::NewWorkspace() const {
-  return std::make_unique<MlpWorkspace>(layers_);
+  return std::make_unique<MlpWorkspace>(layers_, 0);
 }
 
-void MlpField::Forward(const double* s, int columns, MlpWorkspace& ws) const {
+std::unique_ptr<VectorField::Workspace> MlpField::NewTapeWorkspace(int num_slots) const {
+  return std::make_unique<MlpWorkspace>(layers_, std::max(num_slots, 0));
+}
+
+void MlpField::Forward(const double* s, int columns, MlpForwardRecord& r) const {
   const int d = Dim();
   const int L = NumLayers();
-  Eigen::MatrixXd& A0 = ws.A[0];
+  Eigen::MatrixXd& A0 = r.A[0];
   for (int b = 0; b < d; ++b) A0(b, 0) = s[b];
   if (columns > 1) A0.rightCols(d).setIdentity();
   for (int l = 1; l <= L; ++l) {
     const int n = layers_[l], n_prev = layers_[l - 1];
     const Eigen::Map<const Eigen::MatrixXd> W(theta_.data() + offsets_[l - 1], n, n_prev);
     const Eigen::Map<const Eigen::VectorXd> bias(theta_.data() + offsets_[l - 1] + n * n_prev, n);
-    Eigen::MatrixXd& Zc = ws.Zc[l];
+    Eigen::MatrixXd& Zc = r.Zc[l];
     // lazyProduct: tiny right-hand sides (1 + d columns), where the
     // coefficient-based kernel beats GEMM's packing and never allocates.
-    Zc.leftCols(columns) = W.lazyProduct(ws.A[l - 1].leftCols(columns));
+    Zc.leftCols(columns) = W.lazyProduct(r.A[l - 1].leftCols(columns));
     Zc.col(0) += bias;
-    Eigen::MatrixXd& A = ws.A[l];
+    Eigen::MatrixXd& A = r.A[l];
     if (l == L) {
       A.leftCols(columns) = Zc.leftCols(columns);
       break;
@@ -117,8 +137,8 @@ void MlpField::Forward(const double* s, int columns, MlpWorkspace& ws) const {
         A(j, 0) = std::expm1(z);
         e1 = e2 = std::exp(z);
       }
-      ws.elu1[l][j] = e1;
-      ws.elu2[l][j] = e2;
+      r.elu1[l][j] = e1;
+      r.elu2[l][j] = e2;
       for (int c = 1; c < columns; ++c) A(j, c) = e1 * Zc(j, c);
     }
   }
@@ -130,8 +150,9 @@ void MlpField::Evaluate(const double* s, double* v, double* DV, double* D2V,
   const int d = Dim();
   const int L = NumLayers();
   const bool tangents = DV != nullptr || D2V != nullptr;
-  Forward(s, tangents ? 1 + d : 1, ws);
-  const Eigen::MatrixXd& AL = ws.A[L];
+  const MlpForwardRecord& r = ws.current;
+  Forward(s, tangents ? 1 + d : 1, ws.current);
+  const Eigen::MatrixXd& AL = r.A[L];
   for (int a = 0; a < d; ++a) v[a] = AL(a, 0);
   if (DV) {
     for (int b = 0; b < d; ++b)
@@ -145,13 +166,13 @@ void MlpField::Evaluate(const double* s, double* v, double* DV, double* D2V,
     Eigen::MatrixXd& G = ws.G[l];
     G = W.lazyProduct(ws.H[l - 1]);
     if (l == L) break;
-    const Eigen::MatrixXd& Zc = ws.Zc[l];
+    const Eigen::MatrixXd& Zc = r.Zc[l];
     Eigen::MatrixXd& H = ws.H[l];
     for (int c = 0; c < d; ++c)
       for (int b = 0; b < d; ++b)
         for (int j = 0; j < n; ++j)
           H(j, b + d * c) =
-              ws.elu2[l][j] * Zc(j, 1 + b) * Zc(j, 1 + c) + ws.elu1[l][j] * G(j, b + d * c);
+              r.elu2[l][j] * Zc(j, 1 + b) * Zc(j, 1 + c) + r.elu1[l][j] * G(j, b + d * c);
   }
   const Eigen::MatrixXd& GL = ws.G[L];
   for (int k = 0; k < d * d; ++k)
@@ -159,7 +180,8 @@ void MlpField::Evaluate(const double* s, double* v, double* DV, double* D2V,
 }
 
 void MlpField::Reverse(const double* v_bar, const double* DV_bar, int columns,
-                       double* theta_bar, MlpWorkspace& ws) const {
+                       double* theta_bar, double* s_bar, const MlpForwardRecord& r,
+                       MlpWorkspace& ws) const {
   const int d = Dim();
   const int L = NumLayers();
   Eigen::MatrixXd& AL_bar = ws.A_bar[L];
@@ -176,23 +198,28 @@ void MlpField::Reverse(const double* v_bar, const double* DV_bar, int columns,
     if (l == L) {
       Z_bar.leftCols(columns) = A_bar.leftCols(columns);
     } else {
-      const Eigen::MatrixXd& Zc = ws.Zc[l];
+      const Eigen::MatrixXd& Zc = r.Zc[l];
       for (int j = 0; j < n; ++j) {
-        const double e1 = ws.elu1[l][j];
+        const double e1 = r.elu1[l][j];
         double curvature = 0.0;
         for (int c = 1; c < columns; ++c) {
           curvature += A_bar(j, c) * Zc(j, c);
           Z_bar(j, c) = e1 * A_bar(j, c);
         }
-        Z_bar(j, 0) = e1 * A_bar(j, 0) + ws.elu2[l][j] * curvature;
+        Z_bar(j, 0) = e1 * A_bar(j, 0) + r.elu2[l][j] * curvature;
       }
     }
     Eigen::Map<Eigen::MatrixXd> W_bar(theta_bar + offsets_[l - 1], n, n_prev);
     Eigen::Map<Eigen::VectorXd> b_bar(theta_bar + offsets_[l - 1] + n * n_prev, n);
-    W_bar += Z_bar.leftCols(columns).lazyProduct(ws.A[l - 1].leftCols(columns).transpose());
+    W_bar += Z_bar.leftCols(columns).lazyProduct(r.A[l - 1].leftCols(columns).transpose());
     b_bar += Z_bar.col(0);
     if (l > 1) {
       ws.A_bar[l - 1].leftCols(columns) = W.transpose().lazyProduct(Z_bar.leftCols(columns));
+    } else if (s_bar) {
+      // a_0 = s; T_0 = I does not depend on s, so only column 0 carries
+      // the state adjoint (the curvature of T_l is already in zbar).
+      Eigen::Map<Eigen::VectorXd>(s_bar, n_prev).noalias() +=
+          W.transpose().lazyProduct(Z_bar.col(0));
     }
   }
 }
@@ -202,8 +229,46 @@ void MlpField::AccumulateParameterGradient(const double* s, const double* v_bar,
                                            Workspace& workspace) const {
   auto& ws = static_cast<MlpWorkspace&>(workspace);
   const int columns = DV_bar ? 1 + Dim() : 1;
-  Forward(s, columns, ws);
-  Reverse(v_bar, DV_bar, columns, theta_bar, ws);
+  Forward(s, columns, ws.current);
+  Reverse(v_bar, DV_bar, columns, theta_bar, nullptr, ws.current, ws);
+}
+
+void MlpField::AccumulateAdjoint(const double* s, const double* v_bar, const double* DV_bar,
+                                 double* s_bar, double* theta_bar, Workspace& workspace) const {
+  auto& ws = static_cast<MlpWorkspace&>(workspace);
+  const int columns = DV_bar ? 1 + Dim() : 1;
+  Forward(s, columns, ws.current);
+  Reverse(v_bar, DV_bar, columns, theta_bar, s_bar, ws.current, ws);
+}
+
+void MlpField::EvaluateForTape(const double* s, double* v, double* DV, int slot,
+                               Workspace& workspace) const {
+  auto& ws = static_cast<MlpWorkspace&>(workspace);
+  if (slot < 0 || slot >= static_cast<int>(ws.tape.size())) {
+    throw std::invalid_argument("MlpField::EvaluateForTape: slot " + std::to_string(slot) +
+                                " outside the workspace's tape of " +
+                                std::to_string(ws.tape.size()));
+  }
+  const int d = Dim();
+  MlpForwardRecord& r = ws.tape[slot];
+  Forward(s, 1 + d, r);
+  const Eigen::MatrixXd& AL = r.A[NumLayers()];
+  for (int a = 0; a < d; ++a) v[a] = AL(a, 0);
+  for (int b = 0; b < d; ++b)
+    for (int a = 0; a < d; ++a) DV[a + d * b] = AL(a, 1 + b);
+}
+
+void MlpField::AccumulateAdjointFromTape(const double* s, const double* v_bar,
+                                         const double* DV_bar, double* s_bar,
+                                         double* theta_bar, int slot,
+                                         Workspace& workspace) const {
+  auto& ws = static_cast<MlpWorkspace&>(workspace);
+  if (slot < 0 || slot >= static_cast<int>(ws.tape.size())) {
+    // No record: recompute (the same numbers, only slower).
+    AccumulateAdjoint(s, v_bar, DV_bar, s_bar, theta_bar, workspace);
+    return;
+  }
+  Reverse(v_bar, DV_bar, DV_bar ? 1 + Dim() : 1, theta_bar, s_bar, ws.tape[slot], ws);
 }
 
 void MlpField::ParameterJacobian(const double* s, double* dV_dtheta, double* dDV_dtheta,
@@ -211,7 +276,7 @@ void MlpField::ParameterJacobian(const double* s, double* dV_dtheta, double* dDV
   auto& ws = static_cast<MlpWorkspace&>(workspace);
   const int d = Dim();
   const int P = NumParameters();
-  Forward(s, dDV_dtheta ? 1 + d : 1, ws);
+  Forward(s, dDV_dtheta ? 1 + d : 1, ws.current);
   // Unit seeds, one reverse sweep per output entry; the forward pass is shared.
   double unit[64];
   double* seed = d * d <= 64 ? unit : nullptr;
@@ -225,7 +290,7 @@ void MlpField::ParameterJacobian(const double* s, double* dV_dtheta, double* dDV
     for (int a = 0; a < d; ++a) {
       for (int k = 0; k < d; ++k) seed[k] = k == a ? 1.0 : 0.0;
       ws.grad.setZero();
-      Reverse(seed, nullptr, 1, ws.grad.data(), ws);
+      Reverse(seed, nullptr, 1, ws.grad.data(), nullptr, ws.current, ws);
       dV.row(a) = ws.grad.transpose();
     }
   }
@@ -234,7 +299,7 @@ void MlpField::ParameterJacobian(const double* s, double* dV_dtheta, double* dDV
     for (int ab = 0; ab < d * d; ++ab) {
       for (int k = 0; k < d * d; ++k) seed[k] = k == ab ? 1.0 : 0.0;
       ws.grad.setZero();
-      Reverse(nullptr, seed, 1 + d, ws.grad.data(), ws);
+      Reverse(nullptr, seed, 1 + d, ws.grad.data(), nullptr, ws.current, ws);
       dDV.row(ab) = ws.grad.transpose();
     }
   }

@@ -17,7 +17,9 @@
 //   [abar_{l-1} | Tbar_{l-1}] = W_l^T [zbar | Zbar]
 // which costs O(d P) per AccumulateParameterGradient (P parameters), the
 // same as one forward pass with tangents. ParameterJacobian runs it d + d^2
-// times with unit seeds.
+// times with unit seeds. AccumulateAdjoint continues the same sweep to
+// a_0 = s (T_0 = I is constant): s_bar += W_1^T zbar_1 = DV^T v_bar +
+// sum_ab DV_bar(a,b) D2V(a,b,:), without forming D2V (O(d P) flops).
 //
 // Parameter layout: layer by layer, l = 1..L: vec(W_l) column-major
 // (W_l(j, k) at offset_l + j + n_l k), then b_l (n_l entries).
@@ -39,6 +41,8 @@
 #include "integrators/vector_field.hpp"
 
 namespace diffeoflow {
+
+struct MlpForwardRecord;  // mlp_field.cpp
 
 class MlpField final : public VectorField {
  public:
@@ -70,15 +74,31 @@ class MlpField final : public VectorField {
                          Workspace& workspace) const override;
   void AccumulateParameterGradient(const double* s, const double* v_bar, const double* DV_bar,
                                    double* theta_bar, Workspace& workspace) const override;
+  // The same reverse sweep, continued to a_0 = s: s_bar += W_1^T zbar_1.
+  // O(P) per call, D2V never formed.
+  void AccumulateAdjoint(const double* s, const double* v_bar, const double* DV_bar,
+                         double* s_bar, double* theta_bar, Workspace& workspace) const override;
+  // The tape (VectorField): a slot keeps [a_l | T_l], [z_l | Z_l], elu' and
+  // elu'' of every layer, so AccumulateAdjointFromTape is the reverse sweep
+  // alone (bit-identical to AccumulateAdjoint). A slot outside the tape
+  // throws std::invalid_argument in EvaluateForTape and falls back to
+  // AccumulateAdjoint in AccumulateAdjointFromTape.
+  std::unique_ptr<Workspace> NewTapeWorkspace(int num_slots) const override;
+  void EvaluateForTape(const double* s, double* v, double* DV, int slot,
+                       Workspace& workspace) const override;
+  void AccumulateAdjointFromTape(const double* s, const double* v_bar, const double* DV_bar,
+                                 double* s_bar, double* theta_bar, int slot,
+                                 Workspace& workspace) const override;
 
  private:
   class MlpWorkspace;
-  // Fills the workspace's [a_l | T_l] with the first `columns` columns
+  // Fills the record's [a_l | T_l] with the first `columns` columns
   // (1: value only, 1 + d: value and tangents).
-  void Forward(const double* s, int columns, MlpWorkspace& ws) const;
-  // Reverse sweep after Forward (with at least `columns` columns).
+  void Forward(const double* s, int columns, MlpForwardRecord& record) const;
+  // Reverse sweep from a record made by Forward (with at least `columns`
+  // columns); s_bar += dL/ds when non-null.
   void Reverse(const double* v_bar, const double* DV_bar, int columns, double* theta_bar,
-               MlpWorkspace& ws) const;
+               double* s_bar, const MlpForwardRecord& record, MlpWorkspace& ws) const;
 
   std::vector<int> layers_;
   std::vector<int> offsets_;

@@ -1,3 +1,8 @@
+// The fused V + DV kernel inlines FastSinCos's kernel into AVX-512 clones,
+// whose target enables FMA: contraction must stay off so that every clone
+// rounds as FastSinCos does (fast_sincos.hpp).
+#pragma GCC optimize("fp-contract=off")
+
 #include "problems/rff_field.hpp"
 
 #include <algorithm>
@@ -29,7 +34,7 @@ double OpenUniform(std::mt19937_64& rng) {
 
 // u = alpha s + beta, column by column: contiguous axpys that vectorise
 // (AVX2 clone where available; elementwise, so both clones agree exactly).
-__attribute__((target_clones("avx2", "default")))
+__attribute__((target_clones("avx512f", "avx2", "default")))
 void AffinePhases(int m, int d, const double* __restrict alpha, const double* __restrict beta,
                   const double* s, double* __restrict u) {
   const double s0 = s[0];
@@ -44,6 +49,68 @@ void AffinePhases(int m, int d, const double* __restrict alpha, const double* __
     const double* __restrict column = alpha + static_cast<long>(m) * b;
     for (int i = 0; i < m; ++i) u[i] += column[i] * sb;
   }
+}
+
+// Lanes of the fused kernel's partial sums: 8 doubles fill one AVX-512
+// register, two AVX2 or four SSE2 ones; the lane structure, not the vector
+// width, fixes the summation order.
+constexpr int kLanes = 8;
+
+inline double ReduceLanes(const double* t) {
+  return ((t[0] + t[1]) + (t[2] + t[3])) + ((t[4] + t[5]) + (t[6] + t[7]));
+}
+
+// packed: ceil(m / 8) blocks of 8 features (rff_field.hpp). DV may be null.
+template <int D, bool kWithDV>
+inline __attribute__((always_inline)) void FusedValueAndJacobian(
+    int num_blocks, const double* __restrict packed, const double* s, double scale_v,
+    double scale_dv, double* v, double* DV) {
+  constexpr int kStride = kLanes * (1 + 2 * D);
+  double sv[D];
+  for (int b = 0; b < D; ++b) sv[b] = s[b];
+  double acc_v[D][kLanes] = {};
+  double acc_dv[D][D][kLanes] = {};
+  for (int block = 0; block < num_blocks; ++block) {
+    const double* beta = packed + static_cast<long>(kStride) * block;
+    const double* alpha = beta + kLanes;          // alpha_b at alpha + kLanes * b
+    const double* w = alpha + kLanes * D;         // W_a at w + kLanes * a
+    double sn[kLanes], cs[kLanes];
+    for (int k = 0; k < kLanes; ++k) {
+      // Same association as AffinePhases: (beta + alpha_0 s_0) + alpha_1 s_1 + ...
+      double u = beta[k] + alpha[k] * sv[0];
+      for (int b = 1; b < D; ++b) u += alpha[kLanes * b + k] * sv[b];
+      fast_sincos_detail::SinCosKernel(u, sn[k], cs[k]);
+    }
+    for (int a = 0; a < D; ++a) {
+      for (int k = 0; k < kLanes; ++k) acc_v[a][k] += w[kLanes * a + k] * cs[k];
+      if constexpr (kWithDV) {
+        double ws[kLanes];
+        for (int k = 0; k < kLanes; ++k) ws[k] = w[kLanes * a + k] * sn[k];
+        for (int b = 0; b < D; ++b)
+          for (int k = 0; k < kLanes; ++k) acc_dv[a][b][k] += ws[k] * alpha[kLanes * b + k];
+      }
+    }
+  }
+  for (int a = 0; a < D; ++a) v[a] = scale_v * ReduceLanes(acc_v[a]);
+  if constexpr (kWithDV) {
+    for (int b = 0; b < D; ++b)
+      for (int a = 0; a < D; ++a) DV[a + D * b] = scale_dv * ReduceLanes(acc_dv[a][b]);
+  }
+}
+
+__attribute__((target_clones("avx512f", "avx2", "default")))
+void FusedValueAndJacobian(int d, int num_blocks, const double* packed, const double* s,
+                           double scale_v, double scale_dv, double* v, double* DV) {
+  // One instantiation per (d, DV wanted): no branch inside the lane loops.
+#define DIFFEOFLOW_FUSED(D)                                                                \
+  return DV ? FusedValueAndJacobian<D, true>(num_blocks, packed, s, scale_v, scale_dv, v, DV) \
+            : FusedValueAndJacobian<D, false>(num_blocks, packed, s, scale_v, scale_dv, v, DV)
+  switch (d) {
+    case 1: DIFFEOFLOW_FUSED(1);
+    case 2: DIFFEOFLOW_FUSED(2);
+    default: DIFFEOFLOW_FUSED(3);
+  }
+#undef DIFFEOFLOW_FUSED
 }
 
 }  // namespace
@@ -100,6 +167,7 @@ RffField::RffField(int dim, int num_features, double l, std::uint64_t seed,
       seed_(seed),
       convention_(convention) {
   DrawFeatures(dim, num_features, l, seed, convention, &alpha_, &beta_);
+  RebuildProducts();
 }
 
 RffField::RffField(Eigen::MatrixXd alpha, Eigen::VectorXd beta, double l, std::uint64_t seed,
@@ -121,6 +189,28 @@ RffField::RffField(Eigen::MatrixXd alpha, Eigen::VectorXd beta, double l, std::u
   }
   if (!alpha_.allFinite() || !beta_.allFinite()) {
     throw InputError("RffField: alpha and beta must be finite");
+  }
+  RebuildProducts();
+}
+
+void RffField::SetParameters(const Eigen::Ref<const Eigen::VectorXd>& theta) {
+  LinearField::SetParameters(theta);
+  RebuildProducts();
+}
+
+void RffField::RebuildProducts() {
+  if (d_ > 3) return;  // the generic path reads theta directly
+  const int num_blocks = (m_ + kLanes - 1) / kLanes;
+  const int stride = kLanes * (1 + 2 * d_);
+  // Padding features (m up to a multiple of 8) are all zero: u = 0 and
+  // W = 0, so they add exact zeros to every sum.
+  packed_.setZero(static_cast<Eigen::Index>(stride) * num_blocks);
+  for (int i = 0; i < m_; ++i) {
+    double* block = packed_.data() + static_cast<long>(stride) * (i / kLanes);
+    const int k = i % kLanes;
+    block[k] = beta_[i];
+    for (int b = 0; b < d_; ++b) block[kLanes * (1 + b) + k] = alpha_(i, b);
+    for (int a = 0; a < d_; ++a) block[kLanes * (1 + d_ + a) + k] = theta_[d_ * i + a];
   }
 }
 
@@ -171,9 +261,14 @@ void RffField::Evaluate(const double* s, double* v, double* DV, double* D2V,
     LinearField::Evaluate(s, v, DV, D2V, workspace);
     return;
   }
+  const double scale = std::sqrt(2.0 / m_);
+  if (d_ <= 3) {
+    FusedValueAndJacobian(d_, static_cast<int>(packed_.size()) / (kLanes * (1 + 2 * d_)),
+                          packed_.data(), s, scale, -scale, v, DV);
+    return;
+  }
   Phases(s, workspace);
   auto& ws = static_cast<RffWorkspace&>(workspace);
-  const double scale = std::sqrt(2.0 / m_);
   ContractFeatures(d_, m_, theta_.data(), ws.cos_u.data(), ws.sin_u.data(), alpha_.data(),
                    scale, -scale, v, DV);
 }

@@ -28,10 +28,21 @@
 // with sigma * z; when m*d is odd the last pair's z1 is dropped. Then
 // beta_i = 2 pi U, i = 0..m-1, from the same generator.
 //
-// Evaluate without D2V takes a fast path: u = alpha s + beta, FastSinCos,
-// then one contraction pass (feature_contraction.hpp). With D2V, or in
-// ParameterJacobian / AccumulateParameterGradient, the LinearField formulas
-// run on Features().
+// Evaluate without D2V takes a fast path. For d <= 3 it is one fused pass
+// over blocks of 8 features: u = alpha s + beta, the FastSinCos kernel and
+//   v_a   = sqrt(2/m) sum_i W_ia cos(u_i),
+//   DV_ab = -sqrt(2/m) sum_i (W_ia sin(u_i)) alpha_ib
+// so that u, sin u, cos u never leave registers. Sums run in 8 fixed lanes
+// (lane k takes i = k mod 8) reduced in a fixed order, so every vector
+// width (SSE2, AVX2, AVX-512 clones, no FMA) gives the same bits. Other d:
+// u, FastSinCos, then ContractFeatures (feature_contraction.hpp). With D2V,
+// or in ParameterJacobian / AccumulateParameterGradient /
+// AccumulateAdjoint, the LinearField formulas run on Features().
+// Packed copy for the fused pass (rebuilt by the constructors and
+// SetParameters): packed_ holds ceil(m/8) blocks of 8 (1 + 2d) doubles,
+// block j = [beta(8) | alpha(:,0)(8) .. alpha(:,d-1)(8) | W(:,0)(8) ..
+// W(:,d-1)(8)] for features 8j .. 8j+7, zero-padded past m: one contiguous
+// stream of 40 bytes per feature for d = 2 (36 kB at m = 900, inside L1).
 #include <Eigen/Core>
 #include <cstdint>
 #include <string>
@@ -80,13 +91,17 @@ class RffField final : public LinearField {
                 VectorField::Workspace& workspace) const override;
   void Evaluate(const double* s, double* v, double* DV, double* D2V,
                 VectorField::Workspace& workspace) const override;
+  // LinearField::SetParameters, then the packed copy above.
+  void SetParameters(const Eigen::Ref<const Eigen::VectorXd>& theta) override;
 
  private:
+  void RebuildProducts();
   // u = alpha s + beta, then sin u and cos u, into the workspace.
   void Phases(const double* s, VectorField::Workspace& workspace) const;
 
   Eigen::MatrixXd alpha_;
   Eigen::VectorXd beta_;
+  Eigen::VectorXd packed_;  // blocks of 8 features, see above
   double l_;
   std::uint64_t seed_;
   RffConvention convention_;

@@ -17,6 +17,7 @@
 #include "problems/learned_system.hpp"
 #include "problems/mlp_field.hpp"
 #include "problems/rff_field.hpp"
+#include "tests/support/tanh_test_field.hpp"
 
 namespace diffeoflow {
 namespace {
@@ -109,6 +110,23 @@ TEST(CertificateTest, TheZeroFieldHasOneAttractorAndUnitDeterminant) {
   EXPECT_EQ(c.stuck_rollouts, 0);
   EXPECT_EQ(c.diverged_rollouts, 0);
   EXPECT_EQ(c.worst_rollout_start.size(), 0);
+}
+
+TEST(CertificateTest, TheDataBoxOverloadAndTheReportAgree) {
+  const Model model = MakeRffModel(3.0, "euler", 1, 1.0);
+  const Certificate c = CertifyModel(model, SmallGrid(7));
+  const Certificate explicit_box = CertifyModel(model, kDataLower, kDataUpper, SmallGrid(7));
+  EXPECT_EQ(ToJson(c), ToJson(explicit_box));
+  EXPECT_EQ(c.field, "rff");
+  const std::string report = FormatCertificateReport(c);
+  EXPECT_EQ(report.rfind(c.VerdictLine() + "\n", 0), 0u) << report;
+  EXPECT_NE(report.find(c.explanation + "\n"), std::string::npos) << report;
+  EXPECT_NE(report.find("spurious attractors: " + std::to_string(c.spurious_attractors)),
+            std::string::npos)
+      << report;
+  const nlohmann::json options = ToJson(SmallGrid(7));
+  EXPECT_EQ(options["resolution"], 7);
+  EXPECT_EQ(options["box_scale"], 3.0);
 }
 
 TEST(CertificateTest, ARolloutThatCannotReachInTimeViolates) {
@@ -219,11 +237,150 @@ TEST(CertificateTest, CvodesModelsHoldTheBoundByConstruction) {
   EXPECT_EQ(c.verdict, "certified") << c.explanation;
 }
 
+TEST(CertificateTest, TheContinuationRolloutAgreesWithRk4OnF) {
+  // A small smooth model (RFF weights in [-0.1, 0.1], step bound < 1) with a
+  // non-identity learnable A, so that exp(-A t) mixes the coordinates.
+  Model model = MakeRffModel(0.1, "rk4", 4, 2.0);
+  Eigen::Matrix2d L;
+  L << 1.2, 0.0, 0.5, 0.7;
+  model.latent = LatentDynamics(L, 0.1);
+  CertificateOptions continuation;
+  continuation.rollout = "continuation";
+  continuation.early_stop_fraction = 0.0;  // both run to the horizon
+  continuation.horizon = 1.5;
+  CertificateOptions rk4 = continuation;
+  rk4.rollout = "rk4";
+  rk4.dt = 1e-3;
+  LearnedSystem system(CopyModel(model));
+  for (const Eigen::Vector2d& x0 : {Eigen::Vector2d(-1.2, 1.0), Eigen::Vector2d(1.4, -1.3),
+                                    Eigen::Vector2d(0.0, 1.5)}) {
+    const RolloutResult a = CertificateRollout(model, x0, continuation);
+    const RolloutResult b = CertificateRollout(model, x0, rk4);
+    EXPECT_EQ(a.status, RolloutStatus::kNotReached);  // 1.5 time units are too short
+    EXPECT_EQ(b.status, RolloutStatus::kNotReached);
+    EXPECT_EQ(a.time, 1.5);
+    EXPECT_NEAR(b.time, 1.5, 1e-12);
+    // The continuation end is exact to the Newton tolerance (1e-11 in z,
+    // ~1e-11 / sigma_min(J) in x, sigma_min ~ 1 for this small field); RK4
+    // on f with dt = 1e-3 has global error ~ T dt^4 sup|d^4 x / dt^4| / 180,
+    // about 1e-12 here. 1e-8 leaves room for both while being 1e-8 of the
+    // distance travelled (> 0.5, checked), so a wrong branch or a wrong
+    // exp(-A t) fails it.
+    EXPECT_LT((a.x - b.x).norm(), 1e-8) << a.x.transpose() << " vs " << b.x.transpose();
+    EXPECT_GT((a.x - x0).norm(), 0.5);
+    // In latent coordinates the end is z* + exp(-A t) (d(x0) - z*).
+    double z0[2], z1[2];
+    system.Map(x0.data(), z0);
+    system.Map(a.x.data(), z1);
+    const Eigen::Vector2d e0 = Eigen::Map<const Eigen::Vector2d>(z0) - system.LatentGoal();
+    const Eigen::Vector2d expected = system.LatentGoal() + model.latent.Propagator(1.5) * e0;
+    EXPECT_LT((Eigen::Map<const Eigen::Vector2d>(z1) - expected).cwiseAbs().maxCoeff(), 2e-11);
+    // Geometric time steps: far fewer d(x) queries than RK4's 4 per step.
+    EXPECT_LT(a.evaluations, b.evaluations / 20);
+  }
+}
+
+TEST(CertificateTest, BothRolloutMethodsAgreeOnTheVerdicts) {
+  std::vector<double> fold_dets;
+  for (const std::string method : {"continuation", "rk4"}) {
+    CertificateOptions options = SmallGrid(9);
+    options.rollout = method;
+    const Certificate fold = CertifyModel(MakeRffModel(3.0, "euler", 1, 1.0), options);
+    EXPECT_EQ(fold.verdict, "violated") << method;
+    EXPECT_EQ(fold.rollout, method);
+    EXPECT_LT(fold.fraction_reaching_goal, 1.0) << method;
+    const Certificate small = CertifyModel(MakeRffModel(1e-3, "rk4", 4, 2.0), options);
+    EXPECT_EQ(small.verdict, "certified") << method << ": " << small.explanation;
+    fold_dets.push_back(fold.min_det_J);
+  }
+  // The determinant check does not depend on the rollout method.
+  EXPECT_EQ(fold_dets[0], fold_dets[1]);
+  // "auto" is continuation for explicit schemes.
+  EXPECT_EQ(CertifyModel(MakeRffModel(0.0, "rk4", 4, 2.0), SmallGrid(3)).rollout, "continuation");
+}
+
+double ConditionRatio(const double* J) {
+  const Eigen::Vector2d sigma =
+      Eigen::JacobiSVD<Eigen::Matrix2d>(Eigen::Map<const Eigen::Matrix2d>(J)).singularValues();
+  return sigma[1] / sigma[0];
+}
+
+TEST(CertificateTest, AContinuationRolloutIntoAFoldIsStuckThere) {
+  // The one-step Euler fold model: rollouts run into det J = 0. Where the
+  // continuation stops before the horizon, the end point must be at a fold:
+  // sigma_min(J) / sigma_max(J) below 1e-3 there, while on the grid it is
+  // mostly of order 1 (checked: max > 0.1, so the test discriminates).
+  const Model model = MakeRffModel(3.0, "euler", 1, 1.0);
+  CertificateOptions options = SmallGrid(9);
+  options.rollout = "continuation";
+  LearnedSystem system(CopyModel(model));
+  int stuck = 0;
+  double max_ratio = 0.0;
+  for (int i = 0; i < 9; ++i) {
+    for (int j = 0; j < 9; ++j) {
+      const Eigen::Vector2d x0(-1.5 + 3.0 * i / 8, -1.5 + 3.0 * j / 8);
+      double z[2], J[4];
+      system.Map(x0.data(), z, J);
+      max_ratio = std::max(max_ratio, ConditionRatio(J));
+      const RolloutResult r = CertificateRollout(model, x0, options);
+      if (r.status != RolloutStatus::kStuck) continue;
+      ++stuck;
+      EXPECT_LT(r.time, options.horizon);
+      system.Map(r.x.data(), z, J);
+      EXPECT_LT(ConditionRatio(J), 1e-3) << r.x.transpose();
+    }
+  }
+  EXPECT_GT(stuck, 0);
+  EXPECT_GT(max_ratio, 0.1);
+  const Certificate c = CertifyModel(model, options);
+  EXPECT_EQ(c.stuck_rollouts, stuck);
+}
+
+TEST(SmallestCertifiedStepsTest, ReturnsTheFirstCertifyingStepCount) {
+  RffField field(2, 30, 6.0, 5);
+  SetRandomWeights(&field, 1.0, 21);
+  const double L = *FieldLipschitzBound(field);
+  ASSERT_GT(L * 2.0, 10.0);  // so that K = 1 does not certify and the bisection works
+  for (const std::string scheme : {"euler", "rk4"}) {
+    const std::optional<int> K = SmallestCertifiedSteps(field, scheme, 2.0, 100000);
+    ASSERT_TRUE(K.has_value()) << scheme;
+    EXPECT_GT(*K, 1);
+    EXPECT_LT(StepContraction(scheme, 2.0 / *K, L), 1.0) << scheme;
+    EXPECT_GE(StepContraction(scheme, 2.0 / (*K - 1), L), 1.0) << scheme;
+    EXPECT_EQ(SmallestCertifiedSteps(field, scheme, 2.0, *K), K);
+    EXPECT_FALSE(SmallestCertifiedSteps(field, scheme, 2.0, *K - 1).has_value());
+  }
+  // Euler: h L < 1 iff K > T L.
+  EXPECT_EQ(*SmallestCertifiedSteps(field, "euler", 2.0, 100000),
+            static_cast<int>(std::floor(2.0 * L)) + 1);
+  // The zero field certifies with one step.
+  RffField zero(2, 30, 6.0, 5);
+  zero.SetParameters(Eigen::VectorXd::Zero(zero.NumParameters()));
+  EXPECT_EQ(SmallestCertifiedSteps(zero, "rk4", 2.0, 10), 1);
+}
+
+TEST(SmallestCertifiedStepsTest, EmptyWithoutABoundAndThrowsOnBadInput) {
+  const testing::TanhTestField tanh_field(2, 4, 7);
+  EXPECT_FALSE(FieldLipschitzBound(tanh_field).has_value());
+  EXPECT_FALSE(SmallestCertifiedSteps(tanh_field, "rk4", 2.0, 100).has_value());
+  RffField field(2, 30, 6.0, 5);
+  EXPECT_THROW(SmallestCertifiedSteps(field, "cvodes", 2.0, 100), InputError);
+  EXPECT_THROW(SmallestCertifiedSteps(field, "rk5", 2.0, 100), InputError);
+  EXPECT_THROW(SmallestCertifiedSteps(field, "rk4", 0.0, 100), InputError);
+  EXPECT_THROW(SmallestCertifiedSteps(field, "rk4", -1.0, 100), InputError);
+  EXPECT_THROW(SmallestCertifiedSteps(field, "rk4", std::nan(""), 100), InputError);
+  EXPECT_THROW(SmallestCertifiedSteps(field, "rk4", 2.0, 0), InputError);
+}
+
 TEST(CertificateTest, BadOptionsAndBoxesThrow) {
   const Model model = MakeRffModel(0.0, "rk4", 4, 2.0);
   CertificateOptions options;
   options.resolution = 1;
   EXPECT_THROW(CertifyModel(model, kDataLower, kDataUpper, options), InputError);
+  CertificateOptions bad_method = SmallGrid(3);
+  bad_method.rollout = "euler";
+  EXPECT_THROW(CertifyModel(model, bad_method), InputError);
+  EXPECT_THROW(CertificateRollout(model, Eigen::VectorXd::Zero(3), SmallGrid(3)), InputError);
   EXPECT_THROW(CertifyModel(model, kDataUpper, kDataLower, SmallGrid(3)), InputError);
   EXPECT_THROW(CertifyModel(model, Eigen::VectorXd::Zero(3), kDataUpper, SmallGrid(3)),
                InputError);

@@ -11,6 +11,7 @@
 #include <sys/wait.h>
 
 #include "experiments/evaluation.hpp"
+#include "problems/demonstration_fit_problem.hpp"
 #include "integrators/errors.hpp"
 
 namespace diffeoflow {
@@ -24,6 +25,7 @@ FitConfig SmallSyntheticConfig() {
   config.width = 10.0;
   config.iterations = 10;
   config.threads = 2;
+  config.certify_resolution = 11;
   return config;
 }
 
@@ -74,6 +76,78 @@ TEST(FitPipelineTest, LevenbergMarquardtLowersTheLossFromTheRidgeWarmStart) {
   }
 }
 
+TEST(FitPipelineTest, TheCertificateIsReportedAndStoredInTheModel) {
+  FitConfig config = SmallSyntheticConfig();
+  config.iterations = 3;
+  const FitOutcome outcome = RunFit(config);
+  ASSERT_TRUE(outcome.certificate.has_value());
+  EXPECT_NE(outcome.certificate->verdict, "violated") << outcome.certificate->VerdictLine();
+  EXPECT_EQ(outcome.certificate->grid_points, 11 * 11);
+  ASSERT_TRUE(outcome.model.provenance.contains("certificate"));
+  EXPECT_EQ(outcome.model.provenance["certificate"]["verdict"], outcome.certificate->verdict);
+  config.certify = false;
+  EXPECT_FALSE(RunFit(config).certificate.has_value());
+}
+
+TEST(FitPipelineTest, StepsRuleRaisesKToTheSmallestTheBoundCertifies) {
+  FitConfig config = SmallSyntheticConfig();
+  config.integrator = "euler";
+  config.steps = 1;
+  config.iterations = 3;
+  config.steps_rule = "bound";
+  config.certify = false;
+  const FitOutcome outcome = RunFit(config);
+  ASSERT_TRUE(outcome.summary.IsSolutionUsable()) << outcome.summary.BriefReport();
+  const nlohmann::json& log = outcome.steps_rule_log;
+  ASSERT_GE(log.size(), 2u) << outcome.steps_rule_message;  // K = 1 is not certified: a refit
+  EXPECT_EQ(log.front()["steps"], 1);
+  EXPECT_EQ(log[1]["steps"], log.front()["smallest_certified_steps"]);
+  const std::optional<int> smallest = SmallestCertifiedSteps(
+      *outcome.model.field, config.integrator, config.horizon, config.max_steps);
+  if (log.size() <= 3) {  // the rule stopped because the bound held
+    ASSERT_TRUE(smallest.has_value()) << outcome.steps_rule_message;
+    EXPECT_LE(*smallest, outcome.model.flow.steps) << outcome.steps_rule_message;
+  }
+  EXPECT_EQ(outcome.model.provenance["steps_rule"]["message"], outcome.steps_rule_message);
+  config.integrator = "cvodes";
+  EXPECT_THROW(config.Validate(), InputError);
+}
+
+TEST(FitPipelineTest, RidgeWithSmoothnessMinimisesTheSameCostAsTheFitProblem) {
+  // The ridge's penalty rows and DemonstrationFitProblem's quadratic block
+  // are two forms of one cost: at the ridge solution the fit problem's
+  // gradient (latent loss, one Euler step, tikhonov = ridge_lambda) vanishes.
+  FitConfig config = SmallSyntheticConfig();
+  config.solver = "ridge";
+  config.integrator = "euler";
+  config.steps = 1;
+  config.loss = "latent";
+  config.certify = false;
+  config.collocation.points_per_dim = 8;
+  config.collocation.dv_weight = 0.3;
+  config.collocation.v_weight = 0.1;
+  const FitOutcome outcome = RunFit(config);
+  const std::unique_ptr<Flow> flow = MakeFlow(outcome.model.flow, 1);
+  DemonstrationFitOptions options;
+  options.loss = Loss::kLatent;
+  options.tikhonov = config.ridge_lambda;
+  options.collocation = config.collocation;
+  const DemonstrationFitProblem problem(outcome.demonstrations, *outcome.model.field, *flow,
+                                        outcome.model.latent, options);
+  const Eigen::VectorXd theta = problem.InitialParameters();
+  double cost = 0.0;
+  Eigen::VectorXd gradient(theta.size());
+  ASSERT_TRUE(problem.CostAndGradient({}, theta.data(), &cost, gradient.data()));
+  // Relative to the gradient at W = 0, the LLT solve leaves ~cond * eps.
+  Eigen::VectorXd gradient_at_zero(theta.size());
+  const Eigen::VectorXd zero = Eigen::VectorXd::Zero(theta.size());
+  ASSERT_TRUE(problem.CostAndGradient({}, zero.data(), &cost, gradient_at_zero.data()));
+  EXPECT_LE(gradient.norm(), 1e-8 * gradient_at_zero.norm());
+  // And the smoothness changed the solution.
+  config.collocation.dv_weight = config.collocation.v_weight = 0.0;
+  EXPECT_GT((RunFit(config).model.field->Parameters() - theta).norm(), 1e-3 * theta.norm());
+}
+
 TEST(FitConfigTest, BadKeysAndValuesAreNamed) {
   FitConfig config;
   auto expect_error = [&](const std::string& key, const std::string& value, const std::string& fragment) {
@@ -92,6 +166,12 @@ TEST(FitConfigTest, BadKeysAndValuesAreNamed) {
   expect_error("field", "gp", "key 'field'");
   expect_error("learn_a", "yes", "key 'learn_a'");
   expect_error("mlp_hidden", "50,x", "key 'mlp_hidden'");
+  expect_error("collocation", "hexagonal", "key 'collocation'");
+  expect_error("collocation_points", "1", "key 'collocation_points'");
+  expect_error("barrier_weight", "-1", "key 'barrier_weight'");
+  expect_error("det_floor", "0", "key 'det_floor'");
+  expect_error("steps_rule", "auto", "key 'steps_rule'");
+  expect_error("certify", "maybe", "key 'certify'");
   config.solver = "ridge";
   EXPECT_THROW(config.Validate(), InputError);  // ridge needs euler, 1 step, latent
 }

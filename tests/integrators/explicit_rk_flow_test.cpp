@@ -281,6 +281,76 @@ TEST_P(ExplicitRkFlowTest, OneAndTwoThreadsBitIdentical) {
   EXPECT_EQ(x_inv[0], x_inv[1]);
 }
 
+// FusedAdjoint: the cotangents computed from each point's own z_i, J_i (here
+// z_bar_i = z_i + c_i, J_bar_i = J_i + C_i, i.e. L = sum |z_i|^2/2 + |J_i|^2/2 +
+// linear terms) give exactly Adjoint's result for the same z_bar, J_bar
+// (same operations in the same order: ==), on 1 and 2 threads alike; a
+// cotangent that returns false aborts the sweep.
+TEST_P(ExplicitRkFlowTest, FusedAdjointEqualsAdjointWithTheSameCotangents) {
+  const int d = Dim(), dd = d * d;
+  TanhTestField field(d, 5, 29);
+  // 150 points: three adjoint chunks, split unevenly over 2 threads.
+  const Eigen::MatrixXd x = RandomMatrix(d, 150, 8);
+  const int N = static_cast<int>(x.cols());
+  const Eigen::MatrixXd c = RandomMatrix(d, N, 9);
+  const Eigen::MatrixXd C = RandomMatrix(dd, N, 10);
+  Eigen::VectorXd theta_bar[2];
+  Eigen::MatrixXd x_bar[2];
+  for (int t = 0; t < 2; ++t) {
+    const ExplicitRkFlow flow = MakeFlow(Scheme(), 4, 2.0, t + 1);
+    FlowOutputs out;
+    FlowRequest request;
+    request.jacobian = true;
+    flow.Evaluate(field, x, request, &out);
+    const Eigen::MatrixXd z_bar = out.z + c;
+    const Eigen::MatrixXd J_bar = out.J + C;
+    Eigen::VectorXd expected;
+    Eigen::MatrixXd expected_x_bar;
+    flow.Adjoint(field, x, z_bar, J_bar, &expected, &expected_x_bar);
+    Eigen::MatrixXd seen_z(d, N), seen_J(dd, N);
+    auto cotangent = [&](int thread, int i, const double* z, const double* J, double* zb,
+                         double* Jb) {
+      EXPECT_TRUE(thread >= 0 && thread <= t) << thread;
+      for (int a = 0; a < d; ++a) {
+        seen_z(a, i) = z[a];
+        zb[a] = z[a] + c(a, i);
+      }
+      for (int k = 0; k < dd; ++k) {
+        EXPECT_EQ(Jb[k], 0.0);  // zeroed before the call
+        seen_J(k, i) = J[k];
+        Jb[k] = J[k] + C(k, i);
+      }
+      return true;
+    };
+    ASSERT_TRUE(flow.FusedAdjoint(field, x, true, cotangent, &theta_bar[t], &x_bar[t]));
+    EXPECT_EQ(seen_z, out.z);
+    EXPECT_EQ(seen_J, out.J);
+    EXPECT_EQ(theta_bar[t], expected);
+    EXPECT_EQ(x_bar[t], expected_x_bar);
+
+    // Without J: J is null and J_bar is not asked for.
+    Eigen::VectorXd expected_z_only, theta_bar_z_only;
+    flow.Adjoint(field, x, z_bar, Eigen::MatrixXd(), &expected_z_only);
+    auto z_only = [&](int, int i, const double* z, const double* J, double* zb, double* Jb) {
+      EXPECT_EQ(J, nullptr);
+      EXPECT_EQ(Jb, nullptr);
+      for (int a = 0; a < d; ++a) zb[a] = z[a] + c(a, i);
+      return true;
+    };
+    ASSERT_TRUE(flow.FusedAdjoint(field, x, false, z_only, &theta_bar_z_only));
+    EXPECT_EQ(theta_bar_z_only, expected_z_only);
+
+    auto fail_at_100 = [&](int, int i, const double*, const double*, double* zb, double*) {
+      for (int a = 0; a < d; ++a) zb[a] = 0.0;
+      return i != 100;
+    };
+    Eigen::VectorXd unused;
+    EXPECT_FALSE(flow.FusedAdjoint(field, x, true, fail_at_100, &unused));
+  }
+  EXPECT_EQ(theta_bar[0], theta_bar[1]);
+  EXPECT_EQ(x_bar[0], x_bar[1]);
+}
+
 INSTANTIATE_TEST_SUITE_P(DimsAndSchemes, ExplicitRkFlowTest,
                          ::testing::Combine(::testing::Values(2, 3),
                                             ::testing::Values(RkScheme::kEuler, RkScheme::kRk4)),

@@ -10,6 +10,7 @@
 #include "integrators/errors.hpp"
 #include "integrators/explicit_rk_flow.hpp"
 #include "problems/mlp_field.hpp"
+#include "problems/rff_field.hpp"
 #include "tests/support/finite_difference.hpp"
 #include "tests/support/tanh_test_field.hpp"
 
@@ -253,6 +254,184 @@ INSTANTIATE_TEST_SUITE_P(FieldsAndA, VelocityAdjointTest,
                                   (info.param.learn_a ? "_LearnableA" : "_FixedA") +
                                   (info.param.tikhonov > 0.0 ? "_Tikhonov" : "");
                          });
+
+// ---------------------------------------------------------------------------
+// Off-data regularisation: the smoothness and barrier blocks.
+
+enum class CollocationField { kTanh, kMlp, kRff };
+
+std::unique_ptr<VectorField> CollocationTestField(CollocationField kind) {
+  switch (kind) {
+    case CollocationField::kTanh: return std::make_unique<TanhTestField>(2, 3, 9, 0.4);
+    case CollocationField::kMlp: return std::make_unique<MlpField>(std::vector<int>{2, 6, 6, 2}, 3);
+    case CollocationField::kRff: {
+      auto field = std::make_unique<RffField>(2, 12, 2.0, 4);
+      Eigen::VectorXd theta(field->NumParameters());
+      for (int p = 0; p < theta.size(); ++p) theta[p] = 0.1 * std::cos(0.7 + 2.0 * p);
+      field->SetParameters(theta);
+      return field;
+    }
+  }
+  return nullptr;
+}
+
+// 9 collocation points, every barrier active: for these small fields det J
+// stays near 1, well below the floor of 3, so no point sits at the kink.
+CollocationOptions ActiveCollocation() {
+  CollocationOptions collocation;
+  collocation.points_per_dim = 3;
+  collocation.dv_weight = 0.7;
+  collocation.v_weight = 0.2;
+  collocation.barrier_weight = 0.5;
+  collocation.det_floor = 3.0;
+  return collocation;
+}
+
+class CollocationBlockTest : public ::testing::TestWithParam<CollocationField> {};
+
+TEST_P(CollocationBlockTest, JacobiansAndAdjointGradientMatchCentralDifferences) {
+  const int d = 2;
+  const DemonstrationSet demos = SmallDemonstrations(d);
+  const std::unique_ptr<VectorField> field = CollocationTestField(GetParam());
+  const ExplicitRkFlow flow = AdjointTestFlow(1);
+  DemonstrationFitOptions options;
+  options.loss = Loss::kVelocity;
+  options.points_per_block = 5;  // 9 collocation points: blocks of 5 and 4
+  options.tikhonov = 0.3;
+  options.collocation = ActiveCollocation();
+  const DemonstrationFitProblem problem(demos, *field, flow, LatentDynamics(d), options);
+  // 4 data blocks, quadratic, 2 smoothness blocks unless the field is
+  // linear (then in the quadratic block), 2 barrier blocks.
+  const bool linear = GetParam() == CollocationField::kRff;
+  ASSERT_EQ(problem.NumBlocks(), 4 + 1 + (linear ? 0 : 2) + 2);
+  const int P = problem.NumParameters();
+  Eigen::VectorXd theta = problem.InitialParameters();
+  for (int p = 0; p < P; ++p) theta[p] += 0.05 * std::sin(1.0 + 3.0 * p);
+
+  for (int block = 0; block < problem.NumBlocks(); ++block) {
+    const int rows = problem.BlockSize(block);
+    Eigen::VectorXd r(rows);
+    Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> J(rows, P);
+    ASSERT_TRUE(problem.EvaluateBlock(block, theta.data(), r.data(), J.data()));
+    if (problem.BlockName(block).rfind("barrier", 0) == 0) {
+      EXPECT_TRUE((r.array() > 0.0).all()) << "every barrier should be active here";
+    }
+    auto residual = [&](const Eigen::VectorXd& p) {
+      Eigen::VectorXd value(rows);
+      EXPECT_TRUE(problem.EvaluateBlock(block, p.data(), value.data(), nullptr));
+      return value;
+    };
+    // h = 1e-6: truncation ~h^2 = 1e-12, rounding ~eps |r| / h ~ 1e-10.
+    EXPECT_TRUE(DerivativesNear(J, CentralDifferenceJacobian(residual, theta, 1e-6), 1e-7))
+        << problem.BlockName(block);
+  }
+
+  // The adjoint path (smoothness by AccumulateParameterGradient, barrier by
+  // J_bar in the flow adjoint) against J^T r, on all blocks and on subsets.
+  const std::vector<std::vector<int>> subsets = {
+      {}, {problem.NumBlocks() - 1}, {problem.NumBlocks() - 2, 0, 4}, {4}, {5, 1}};
+  for (const std::vector<int>& blocks : subsets) {
+    double cost = 0.0, cost_default = 0.0;
+    Eigen::VectorXd gradient(P), gradient_default(P);
+    ASSERT_TRUE(problem.CostAndGradient(blocks, theta.data(), &cost, gradient.data()));
+    ASSERT_TRUE(problem.FitProblem::CostAndGradient(blocks, theta.data(), &cost_default,
+                                                    gradient_default.data()));
+    // Same quantities, sums reordered: rounding only.
+    EXPECT_NEAR(cost, cost_default, 1e-12 * cost_default);
+    EXPECT_LE(RelativeError(gradient, gradient_default), 1e-10);
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Fields, CollocationBlockTest,
+                         ::testing::Values(CollocationField::kTanh, CollocationField::kMlp,
+                                           CollocationField::kRff),
+                         [](const ::testing::TestParamInfo<CollocationField>& info) {
+                           switch (info.param) {
+                             case CollocationField::kTanh: return std::string("Tanh");
+                             case CollocationField::kMlp: return std::string("Mlp");
+                             case CollocationField::kRff: return std::string("Rff");
+                           }
+                           return std::string("Unknown");
+                         });
+
+// The regularisation cost, summed directly from V and DV at the collocation
+// points: tikhonov/2 |theta|^2 + c/2 sum_k (dv |DV|^2 + v |V|^2).
+double DirectRegularisationCost(const VectorField& field, const CollocationOptions& collocation,
+                                double tikhonov, int num_data_points) {
+  const Eigen::MatrixXd points = CollocationPoints(field.Dim(), collocation);
+  const double c = static_cast<double>(num_data_points) / points.cols();
+  auto workspace = field.NewWorkspace();
+  Eigen::VectorXd v(field.Dim());
+  Eigen::MatrixXd DV(field.Dim(), field.Dim());
+  double cost = 0.5 * tikhonov * field.Parameters().squaredNorm();
+  for (int k = 0; k < points.cols(); ++k) {
+    field.Evaluate(points.col(k).data(), v.data(), DV.data(), nullptr, *workspace);
+    cost += 0.5 * c * (collocation.dv_weight * DV.squaredNorm() + collocation.v_weight * v.squaredNorm());
+  }
+  return cost;
+}
+
+TEST(CollocationBlockTest, QuadraticBlockEqualsTheDirectSumForALinearField) {
+  const DemonstrationSet demos = SmallDemonstrations(2);
+  const std::unique_ptr<VectorField> field = CollocationTestField(CollocationField::kRff);
+  const ExplicitRkFlow flow = AdjointTestFlow(1);
+  for (double tikhonov : {0.0, 0.3}) {
+    DemonstrationFitOptions options;
+    options.tikhonov = tikhonov;
+    options.collocation = ActiveCollocation();
+    options.collocation.barrier_weight = 0.0;
+    options.collocation.points_per_dim = 4;  // 16 points x 5 rows < 24 parameters: semi-definite Q
+    const DemonstrationFitProblem problem(demos, *field, flow, LatentDynamics(2), options);
+    const int quadratic = problem.NumBlocks() - 1;
+    ASSERT_EQ(problem.BlockName(quadratic), "quadratic");
+    Eigen::VectorXd r(problem.BlockSize(quadratic));
+    ASSERT_TRUE(problem.EvaluateBlock(quadratic, field->Parameters().data(), r.data(), nullptr));
+    const double direct =
+        DirectRegularisationCost(*field, options.collocation, tikhonov, demos.NumPoints());
+    // The factor L (Cholesky, or eigendecomposition when tikhonov = 0) only
+    // rounds: 1e-12 relative.
+    EXPECT_NEAR(0.5 * r.squaredNorm(), direct, 1e-12 * direct) << "tikhonov " << tikhonov;
+  }
+}
+
+TEST(CollocationBlockTest, SmoothnessBlocksEqualTheDirectSumForAnMlp) {
+  const DemonstrationSet demos = SmallDemonstrations(2);
+  const std::unique_ptr<VectorField> field = CollocationTestField(CollocationField::kMlp);
+  const ExplicitRkFlow flow = AdjointTestFlow(1);
+  DemonstrationFitOptions options;
+  options.collocation = ActiveCollocation();
+  options.collocation.barrier_weight = 0.0;
+  const DemonstrationFitProblem problem(demos, *field, flow, LatentDynamics(2), options);
+  double cost = 0.0;
+  for (int block = 0; block < problem.NumBlocks(); ++block) {
+    if (problem.BlockName(block).rfind("smoothness", 0) != 0) continue;
+    Eigen::VectorXd r(problem.BlockSize(block));
+    ASSERT_TRUE(problem.EvaluateBlock(block, field->Parameters().data(), r.data(), nullptr));
+    cost += 0.5 * r.squaredNorm();
+  }
+  const double direct = DirectRegularisationCost(*field, options.collocation, 0.0, demos.NumPoints());
+  EXPECT_NEAR(cost, direct, 1e-13 * direct);
+}
+
+TEST(CollocationBlockTest, BarrierIsZeroAboveTheFloor) {
+  const DemonstrationSet demos = SmallDemonstrations(2);
+  const std::unique_ptr<VectorField> field = CollocationTestField(CollocationField::kTanh);
+  const ExplicitRkFlow flow = AdjointTestFlow(1);
+  DemonstrationFitOptions options;
+  options.collocation = ActiveCollocation();
+  options.collocation.dv_weight = options.collocation.v_weight = 0.0;
+  options.collocation.det_floor = 1e-3;  // det J ~ 1 for this small field
+  const DemonstrationFitProblem problem(demos, *field, flow, LatentDynamics(2), options);
+  const int P = problem.NumParameters();
+  for (int block = 0; block < problem.NumBlocks(); ++block) {
+    if (problem.BlockName(block).rfind("barrier", 0) != 0) continue;
+    Eigen::VectorXd r(problem.BlockSize(block));
+    Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> J(r.size(), P);
+    ASSERT_TRUE(problem.EvaluateBlock(block, field->Parameters().data(), r.data(), J.data()));
+    EXPECT_EQ(r.cwiseAbs().maxCoeff(), 0.0);
+    EXPECT_EQ(J.cwiseAbs().maxCoeff(), 0.0);
+  }
+}
 
 TEST(VelocityAdjointTest, GradientIsBitIdenticalForOneAndTwoFlowThreads) {
   // More points than 2 * ExplicitRkFlow::kAdjointChunk, so that two threads

@@ -11,6 +11,7 @@
 
 #include <Eigen/Core>
 #include <algorithm>
+#include <cmath>
 #include <random>
 #include <sstream>
 
@@ -137,6 +138,99 @@ inline void CheckParameterDerivatives(const VectorField& field, const Eigen::Vec
   field.AccumulateParameterGradient(s.data(), v_bar.data(), nullptr, grad.data(), *ws);
   EXPECT_LE((grad - (start + dV.transpose() * v_bar)).cwiseAbs().maxCoeff(), 1e-13 * scale)
       << "reverse mode without DV_bar";
+}
+
+// The state adjoint (VectorField::AccumulateAdjoint):
+//   s_bar += grad_s [ v_bar^T V(s) + sum_ab DV_bar(a,b) DV(a,b)(s) ]
+// against central differences of that scalar in s (h and tol as for DV, the
+// same differencing of the same values), against DV^T v_bar + D2V^T DV_bar
+// from Evaluate and against the base-class default (both 1e-13 relative:
+// identical maths, different association); its theta_bar against
+// AccumulateParameterGradient (1e-13 relative). Both accumulate onto
+// non-zero starting values; DV_bar = nullptr drops the D2V term.
+inline void CheckStateAdjoint(const VectorField& field, const Eigen::VectorXd& s, double h,
+                              double tol) {
+  const int d = field.Dim();
+  const int P = field.NumParameters();
+  auto ws = field.NewWorkspace();
+  const FieldValues all = EvaluateAll(field, s, *ws);
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> normal;
+  Eigen::VectorXd v_bar(d), DV_bar(d * d), s_start(d), theta_start(P);
+  for (int k = 0; k < d; ++k) v_bar[k] = normal(rng);
+  for (int k = 0; k < d * d; ++k) DV_bar[k] = normal(rng);
+  for (int k = 0; k < d; ++k) s_start[k] = normal(rng);
+  for (int k = 0; k < P; ++k) theta_start[k] = normal(rng);
+
+  for (const bool with_DV_bar : {true, false}) {
+    const double* DV_bar_ptr = with_DV_bar ? DV_bar.data() : nullptr;
+    auto scalar_of_s = [&](const Eigen::VectorXd& y) {
+      Eigen::VectorXd value(d), jac(d * d);
+      field.Evaluate(y.data(), value.data(), jac.data(), nullptr, *ws);
+      Eigen::VectorXd out(1);
+      out[0] = v_bar.dot(value) + (with_DV_bar ? DV_bar.dot(jac) : 0.0);
+      return out;
+    };
+    // From s_bar = 0 for the comparisons (far IGK points have gradients of
+    // ~1e-13 that a start of O(1) would swamp), then from s_start: it must
+    // add onto it.
+    Eigen::VectorXd s_grad = Eigen::VectorXd::Zero(d), theta_bar = theta_start;
+    field.AccumulateAdjoint(s.data(), v_bar.data(), DV_bar_ptr, s_grad.data(), theta_bar.data(),
+                            *ws);
+    Eigen::VectorXd s_bar = s_start, theta_unused = theta_start;
+    field.AccumulateAdjoint(s.data(), v_bar.data(), DV_bar_ptr, s_bar.data(),
+                            theta_unused.data(), *ws);
+    EXPECT_LE((s_bar - s_start - s_grad).cwiseAbs().maxCoeff(),
+              4e-16 * (s_start.cwiseAbs().maxCoeff() + s_grad.cwiseAbs().maxCoeff()))
+        << "AccumulateAdjoint adds onto s_bar";
+    const double g_scale = std::abs(scalar_of_s(s)[0]);
+    EXPECT_TRUE(RelativelyNear(s_grad.transpose(), CentralDifferenceJacobian(scalar_of_s, s, h),
+                               g_scale, tol))
+        << "s_bar (DV_bar " << (with_DV_bar ? "given" : "null") << ") at s = " << s.transpose();
+
+    Eigen::VectorXd expected = all.DV.transpose() * v_bar;
+    if (with_DV_bar) expected += all.D2V.transpose() * DV_bar;
+    const double s_scale = 1.0 + (all.DV.transpose() * v_bar).cwiseAbs().maxCoeff() +
+                           (all.D2V.transpose() * DV_bar).cwiseAbs().maxCoeff();
+    EXPECT_LE((s_grad - expected).cwiseAbs().maxCoeff(), 1e-13 * s_scale)
+        << "s_bar vs DV^T v_bar + D2V^T DV_bar";
+
+    Eigen::VectorXd s_bar_default = Eigen::VectorXd::Zero(d), theta_bar_default = theta_start;
+    field.VectorField::AccumulateAdjoint(s.data(), v_bar.data(), DV_bar_ptr,
+                                         s_bar_default.data(), theta_bar_default.data(), *ws);
+    EXPECT_LE((s_grad - s_bar_default).cwiseAbs().maxCoeff(), 1e-13 * s_scale)
+        << "override vs VectorField's default";
+
+    Eigen::VectorXd theta_expected = theta_start;
+    field.AccumulateParameterGradient(s.data(), v_bar.data(), DV_bar_ptr, theta_expected.data(),
+                                      *ws);
+    const double t_scale = 1.0 + (theta_expected - theta_start).cwiseAbs().maxCoeff();
+    EXPECT_LE((theta_bar - theta_expected).cwiseAbs().maxCoeff(), 1e-13 * t_scale)
+        << "theta_bar vs AccumulateParameterGradient";
+    EXPECT_LE((theta_bar_default - theta_expected).cwiseAbs().maxCoeff(), 1e-13 * t_scale)
+        << "default theta_bar vs AccumulateParameterGradient";
+
+    // The tape: slot 1 recorded at s between records at other states gives
+    // AccumulateAdjoint's numbers bit for bit (same operations), and
+    // EvaluateForTape gives Evaluate's v and DV.
+    auto tape = field.NewTapeWorkspace(3);
+    Eigen::VectorXd v_tape(d), s_other = s;
+    Eigen::MatrixXd DV_tape(d, d);
+    s_other[0] += 0.25;
+    field.EvaluateForTape(s_other.data(), v_tape.data(), DV_tape.data(), 0, *tape);
+    field.EvaluateForTape(s.data(), v_tape.data(), DV_tape.data(), 1, *tape);
+    Eigen::VectorXd v_dv(d);
+    Eigen::MatrixXd DV_only(d, d);
+    field.Evaluate(s.data(), v_dv.data(), DV_only.data(), nullptr, *ws);
+    EXPECT_EQ(v_tape, v_dv);
+    EXPECT_EQ(DV_tape, DV_only);
+    field.EvaluateForTape(s_other.data(), v_tape.data(), DV_tape.data(), 2, *tape);
+    Eigen::VectorXd s_bar_tape = Eigen::VectorXd::Zero(d), theta_bar_tape = theta_start;
+    field.AccumulateAdjointFromTape(s.data(), v_bar.data(), DV_bar_ptr, s_bar_tape.data(),
+                                    theta_bar_tape.data(), 1, *tape);
+    EXPECT_EQ(s_bar_tape, s_grad) << "tape vs AccumulateAdjoint";
+    EXPECT_EQ(theta_bar_tape, theta_bar) << "tape vs AccumulateAdjoint";
+  }
 }
 
 // Random points: `near` inside [-0.5, 0.5]^d and `far` with |s| ~ 3..5.

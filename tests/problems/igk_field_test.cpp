@@ -41,6 +41,8 @@ TEST_P(IgkFieldDerivatives, MatchCentralDifferencesNearAndFar) {
   for (const Eigen::VectorXd& s : TestPoints(c.d, 3, 3, 37)) {
     CheckStateDerivatives(field, s, 1e-6, 2e-7);
     CheckParameterDerivatives(field, s, 1e-6, 2e-7);
+    // The state adjoint differences the same DV values as the D2V check.
+    testing::CheckStateAdjoint(field, s, 1e-6, 2e-7);
   }
 }
 

@@ -5,6 +5,7 @@
 #include <cmath>
 
 #include "integrators/errors.hpp"
+#include "integrators/explicit_rk_flow.hpp"
 #include "tests/problems/field_checks.hpp"
 
 namespace diffeoflow {
@@ -35,6 +36,8 @@ TEST_P(MlpFieldDerivatives, MatchCentralDifferencesNearAndFar) {
   for (const Eigen::VectorXd& s : TestPoints(d, 3, 3, 41)) {
     CheckStateDerivatives(field, s, 1e-6, 1e-7);
     CheckParameterDerivatives(field, s, 1e-6, 1e-7);
+    // The state adjoint differences the same DV values as the D2V check.
+    testing::CheckStateAdjoint(field, s, 1e-6, 1e-7);
   }
 }
 
@@ -50,6 +53,8 @@ TEST(MlpField, DerivativesWithRandomParameters) {
   for (const Eigen::VectorXd& s : TestPoints(2, 2, 2, 43)) {
     CheckStateDerivatives(field, s, 1e-6, 1e-7);
     CheckParameterDerivatives(field, s, 1e-6, 1e-7);
+    // The state adjoint differences the same DV values as the D2V check.
+    testing::CheckStateAdjoint(field, s, 1e-6, 1e-7);
   }
 }
 
@@ -89,6 +94,77 @@ TEST(MlpField, OutputBiasSitsAtTheEnd) {
   Eigen::Vector3d v;
   field.Evaluate(s.data(), v.data(), nullptr, nullptr, *ws);
   EXPECT_EQ(v, Eigen::Vector3d(1.0, -2.0, 3.0));
+}
+
+// The RK4 adjoint through MlpField::AccumulateAdjoint (state adjoint by one
+// reverse sweep, no D2V) against the transposed dense sensitivities (which
+// go through ParameterJacobian and D2V: an independent path), against
+// central differences of L = sum_i z_bar_i . z_i + J_bar_i . J_i in x and,
+// for a small net, in theta; and 1 vs 2 threads bit for bit.
+TEST(MlpField, Rk4AdjointMatchesSensitivitiesAndCentralDifferences) {
+  for (const std::vector<int>& layers : {std::vector<int>{2, 50, 50, 2}, {2, 7, 6, 2}}) {
+    MlpField field(layers, 4);
+    const int d = 2, dd = 4, P = field.NumParameters();
+    const int N = 70;
+    const Eigen::VectorXd x_flat = 0.5 * testing::RandomParameters(d * N, 1.0, 5);
+    const Eigen::Map<const Eigen::MatrixXd> x(x_flat.data(), d, N);
+    const Eigen::VectorXd zb = testing::RandomParameters(d * N, 1.0, 6);
+    const Eigen::VectorXd Jb = testing::RandomParameters(dd * N, 1.0, 7);
+    const Eigen::Map<const Eigen::MatrixXd> z_bar(zb.data(), d, N);
+    const Eigen::Map<const Eigen::MatrixXd> J_bar(Jb.data(), dd, N);
+    ExplicitRkFlow::Options options;  // RK4, K = 4, T = 2: the seed's map
+    FlowOutputs out;
+    FlowRequest request;
+    request.parameter_sensitivities = true;
+    ExplicitRkFlow(options).Evaluate(field, x, request, &out);
+    Eigen::VectorXd expected = Eigen::VectorXd::Zero(P);
+    for (int i = 0; i < N; ++i) {
+      expected += out.dz_dtheta.middleRows(d * i, d).transpose() * z_bar.col(i) +
+                  out.dJ_dtheta.middleRows(dd * i, dd).transpose() * J_bar.col(i);
+    }
+    Eigen::VectorXd theta_bar[2];
+    Eigen::MatrixXd x_bar[2];
+    for (int t = 0; t < 2; ++t) {
+      options.num_threads = t + 1;
+      ExplicitRkFlow(options).Adjoint(field, x, z_bar, J_bar, &theta_bar[t], &x_bar[t]);
+    }
+    EXPECT_EQ(theta_bar[0], theta_bar[1]);
+    EXPECT_EQ(x_bar[0], x_bar[1]);
+    // Same products in another association: ~1e-15 relative; 1e-12 leaves
+    // room for cancellation among the 70 points.
+    EXPECT_LE((theta_bar[0] - expected).norm(), 1e-12 * expected.norm());
+
+    // L ~ 100 (70 points, unit cotangents). h = 1e-6: rounding eps L / h ~
+    // 2e-8, truncation h^2 |d3L| / 6 ~ 1e-10: tol 1e-6 relative to
+    // max(1, |grad|). The ELU kinks: a difference straddles z_j = 0 only if
+    // some |z_j| < 1e-6 along the flow; the fixed seeds avoid it, and a
+    // straddle would give an O(1) error.
+    const ExplicitRkFlow flow(options);
+    auto loss = [&](const VectorField& f, const Eigen::MatrixXd& points) {
+      FlowOutputs o;
+      FlowRequest r;
+      flow.Evaluate(f, points, r, &o);
+      Eigen::VectorXd value(1);
+      value[0] = o.z.cwiseProduct(z_bar).sum() + o.J.cwiseProduct(J_bar).sum();
+      return value;
+    };
+    auto loss_of_x = [&](const Eigen::VectorXd& flat) {
+      return loss(field, Eigen::Map<const Eigen::MatrixXd>(flat.data(), d, N));
+    };
+    EXPECT_TRUE(testing::DerivativesNear(
+        Eigen::Map<const Eigen::MatrixXd>(x_bar[0].data(), 1, d * N),
+        testing::CentralDifferenceJacobian(loss_of_x, x_flat, 1e-6), 1e-6));
+    if (P < 200) {
+      MlpField probe = field;
+      auto loss_of_theta = [&](const Eigen::VectorXd& p) {
+        probe.SetParameters(p);
+        return loss(probe, x);
+      };
+      EXPECT_TRUE(testing::DerivativesNear(
+          theta_bar[0].transpose(),
+          testing::CentralDifferenceJacobian(loss_of_theta, field.Parameters(), 1e-6), 1e-6));
+    }
+  }
 }
 
 TEST(MlpField, BadInputThrows) {

@@ -29,6 +29,8 @@ TEST_P(RffFieldDerivatives, MatchCentralDifferencesNearAndFar) {
   for (const Eigen::VectorXd& s : TestPoints(d, 3, 3, 23)) {
     CheckStateDerivatives(field, s, 1e-6, 2e-8);
     CheckParameterDerivatives(field, s, 1e-6, 2e-8);
+    // The state adjoint differences the same DV values as the D2V check.
+    testing::CheckStateAdjoint(field, s, 1e-6, 2e-8);
   }
 }
 

@@ -1,0 +1,925 @@
+#include "experiments/sweep.hpp"
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <condition_variable>
+#include <cstdio>
+#include <cstdlib>
+#include <exception>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <iterator>
+#include <map>
+#include <mutex>
+#include <set>
+#include <sstream>
+#include <thread>
+#include <toml++/toml.h>
+
+#include "experiments/atomic_file.hpp"
+#include "experiments/certificate.hpp"
+#include "experiments/evaluation.hpp"
+#include "experiments/fit_pipeline.hpp"
+#include "experiments/provenance.hpp"
+#include "integrators/errors.hpp"
+#include "problems/shape_catalog.hpp"
+
+namespace diffeoflow {
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+using nlohmann::json;
+
+constexpr const char* kNoVerdict = "none";
+
+std::string FormatReal(double value) {
+  char text[32];
+  std::snprintf(text, sizeof(text), "%.17g", value);
+  return text;
+}
+
+// The same rendering as ApplyTomlFile, so a study's fixed keys mean exactly
+// what they mean in `fit --config`.
+std::string TomlScalarToText(const std::string& where, const toml::node& node) {
+  if (auto s = node.as_string()) return s->get();
+  if (auto i = node.as_integer()) return std::to_string(i->get());
+  if (auto f = node.as_floating_point()) return FormatReal(f->get());
+  if (auto b = node.as_boolean()) return b->get() ? "true" : "false";
+  if (auto array = node.as_array()) {
+    std::string text;
+    for (size_t i = 0; i < array->size(); ++i) {
+      const toml::node& item = *array->get(i);
+      if (item.is_array() || item.is_table()) {
+        throw InputError(where + ": expected a flat array, got a nested one");
+      }
+      text += (i ? "," : "") + TomlScalarToText(where, item);
+    }
+    return text;
+  }
+  throw InputError(where + ": expected a string, number, boolean or flat array");
+}
+
+std::vector<std::string> TomlArrayToTexts(const std::string& where, const toml::node& node) {
+  const toml::array* array = node.as_array();
+  if (array == nullptr || array->empty()) {
+    throw InputError(where + ": expected a non-empty array of values");
+  }
+  std::vector<std::string> texts;
+  for (size_t i = 0; i < array->size(); ++i) {
+    texts.push_back(TomlScalarToText(where + "[" + std::to_string(i) + "]", *array->get(i)));
+  }
+  return texts;
+}
+
+std::string ReadText(const std::string& path) {
+  std::ifstream file(path, std::ios::binary);
+  if (!file) throw InputError(path + ": cannot read the file");
+  return std::string((std::istreambuf_iterator<char>(file)), std::istreambuf_iterator<char>());
+}
+
+std::string PointPath(const std::string& dir, const std::string& key) {
+  return (fs::path(dir) / "points" / (key + ".json")).string();
+}
+
+// The keys that identify a point to a reader: shape, the grid axes, seed.
+std::string PointLabel(const Study& study, const StudyPoint& point) {
+  const auto values = point.config.ToMap();
+  std::string label = "shape=" + values.at("shape");
+  for (const auto& [key, axis] : study.grid) label += " " + key + "=" + values.at(key);
+  return label + " seed=" + values.at("seed");
+}
+
+std::string FormatClock(double seconds) {
+  const long total = std::lround(std::max(0.0, seconds));
+  char text[32];
+  std::snprintf(text, sizeof(text), "%ld:%02ld:%02ld", total / 3600, (total / 60) % 60, total % 60);
+  return text;
+}
+
+std::string CellText(const json& value) {
+  if (value.is_null()) return "";
+  if (value.is_string()) return value.get<std::string>();
+  if (value.is_boolean()) return value.get<bool>() ? "true" : "false";
+  if (value.is_number_integer()) return value.dump();
+  if (value.is_number()) return FormatReal(value.get<double>());
+  return value.dump();
+}
+
+// A value at a JSON pointer path, or null when any step is missing.
+json At(const json& document, const std::string& pointer) {
+  const json::json_pointer path(pointer);
+  return document.contains(path) ? document.at(path) : json(nullptr);
+}
+
+struct ColumnSource {
+  std::string name;
+  std::string pointer;  // JSON pointer into the result document; empty: computed
+};
+
+std::vector<std::string> ConfigColumns() {
+  std::vector<std::string> keys;
+  for (const auto& key : FitConfig::Keys()) {
+    if (key != "data") keys.push_back(key);
+  }
+  return keys;
+}
+
+const std::vector<ColumnSource>& ResultColumns() {
+  static const std::vector<ColumnSource> columns = {
+      {"rmse", "/evaluation/mean/rmse"},
+      {"dtw", "/evaluation/mean/dtw"},
+      {"dtw_per_length", "/evaluation/mean/dtw_per_length"},
+      {"swept_error_area", "/evaluation/mean/swept_error_area"},
+      {"final_distance", "/evaluation/mean/final_distance"},
+      {"velocity_rmse", "/evaluation/velocity_rmse"},
+      {"integrated_rollouts", ""},
+      {"evaluation_failures", ""},
+      {"verdict", ""},
+      {"lipschitz_bound", "/certificate/lipschitz_bound"},
+      {"step_bound", "/certificate/step_bound"},
+      {"bound_holds", "/certificate/bound_holds"},
+      {"min_det_J", "/certificate/min_det_J"},
+      {"fraction_reaching_goal", "/certificate/fraction_reaching_goal"},
+      {"spurious_attractors", "/certificate/spurious_attractors"},
+      {"stuck_rollouts", "/certificate/stuck_rollouts"},
+      {"diverged_rollouts", "/certificate/diverged_rollouts"},
+      {"fit_solver", "/fit_summary/solver"},
+      {"fit_termination", "/fit_summary/termination_type"},
+      {"fit_initial_cost", "/fit_summary/initial_cost"},
+      {"fit_final_cost", "/fit_summary/final_cost"},
+      {"fit_iterations", "/fit_summary/iterations"},
+      {"fit_parameters", "/fit_summary/num_parameters"},
+      {"fit_residuals", "/fit_summary/num_residuals"},
+      {"warm_start_final_cost", "/warm_start_summary/final_cost"},
+      {"fit_seconds", "/times/fit_seconds"},
+      {"solver_seconds", "/times/solver_seconds"},
+      {"eval_seconds", "/times/eval_seconds"},
+      {"point_seconds", "/times/point_seconds"},
+      {"query_microseconds", "/times/query_microseconds"},
+      {"code_version", "/code_version"},
+      {"host", "/machine/host"},
+      {"cpu_model", "/machine/cpu_model"},
+      {"created", "/created"},
+      {"error", "/error"},
+  };
+  return columns;
+}
+
+int CountOf(const json& array, const std::string& value) {
+  if (!array.is_array()) return 0;
+  return static_cast<int>(std::count(array.begin(), array.end(), json(value)));
+}
+
+std::string Verdict(const json& result) {
+  const json verdict = At(result, "/verdict");
+  return verdict.is_string() ? verdict.get<std::string>() : kNoVerdict;
+}
+
+// Sort rank of a cell: numbers, then text, then empty or NaN.
+int CellRank(const std::string& cell, double* number) {
+  if (cell.empty()) return 2;
+  char* end = nullptr;
+  *number = std::strtod(cell.c_str(), &end);
+  if (end == cell.c_str() + cell.size()) return std::isnan(*number) ? 2 : 0;
+  return 1;
+}
+
+bool IsInteger(const std::string& cell) {
+  return !cell.empty() &&
+         std::all_of(cell.begin() + (cell[0] == '-' ? 1 : 0), cell.end(),
+                     [](char c) { return c >= '0' && c <= '9'; }) &&
+         cell != "-";
+}
+
+std::string Shorten(const std::string& cell, int significant) {
+  double number = 0.0;
+  if (IsInteger(cell) || CellRank(cell, &number) != 0) return cell;
+  char text[32];
+  std::snprintf(text, sizeof(text), "%.*g", significant, number);
+  return text;
+}
+
+std::string MarkdownCell(std::string cell) {
+  std::string out;
+  for (char c : cell) {
+    if (c == '|') out += "\\|";
+    else if (c == '\n' || c == '\r') out += ' ';
+    else out += c;
+  }
+  return out;
+}
+
+struct StoredResult {
+  std::string path;
+  std::string text;
+  json document;
+};
+
+std::vector<StoredResult> ReadStoredResults(const std::string& dir, std::ostream* warnings) {
+  const fs::path points = fs::path(dir) / "points";
+  std::vector<StoredResult> results;
+  if (!fs::is_directory(points)) return results;
+  std::vector<fs::path> files;
+  for (const auto& entry : fs::directory_iterator(points)) {
+    if (entry.is_regular_file()) files.push_back(entry.path());
+  }
+  std::sort(files.begin(), files.end());
+  for (const fs::path& file : files) {
+    const std::string name = file.filename().string();
+    if (name.find(".tmp-") != std::string::npos) {
+      if (warnings) *warnings << "ignoring " << file.string() << " (temporary file of an interrupted run)\n";
+      continue;
+    }
+    if (file.extension() != ".json") {
+      if (warnings) *warnings << "ignoring " << file.string() << " (not a result file)\n";
+      continue;
+    }
+    const std::string text = ReadText(file.string());
+    json document = json::parse(text, nullptr, /*allow_exceptions=*/false);
+    if (document.is_discarded() || !document.is_object() ||
+        document.value("format", "") != kSweepPointFormat ||
+        document.value("key", "") != file.stem().string() || !document.contains("status")) {
+      if (warnings) *warnings << "ignoring " << file.string() << " (not a complete result file)\n";
+      continue;
+    }
+    results.push_back({file.string(), text, std::move(document)});
+  }
+  return results;
+}
+
+std::string TableTitle(const std::vector<json>& results) {
+  std::set<std::string> names;
+  for (const auto& result : results) names.insert(result.value("study", ""));
+  std::string title;
+  for (const auto& name : names) title += (title.empty() ? "" : ", ") + name;
+  return title;
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------- studies
+
+int Study::NumPoints() const {
+  long long count = static_cast<long long>(shapes.size()) * static_cast<long long>(seeds.size());
+  for (const auto& [key, values] : grid) count *= static_cast<long long>(values.size());
+  return static_cast<int>(count);
+}
+
+std::vector<StudyPoint> Study::Expand() const {
+  std::vector<StudyPoint> points;
+  points.reserve(NumPoints());
+  const std::string code_version = CodeVersion();
+  // Odometer over the grid axes: the last axis turns fastest.
+  std::vector<size_t> digits(grid.size(), 0);
+  for (const auto& shape : shapes) {
+    std::fill(digits.begin(), digits.end(), 0);
+    while (true) {
+      for (const auto& seed : seeds) {
+        StudyPoint point;
+        point.index = static_cast<int>(points.size());
+        point.config = fixed;
+        point.config.SetKey("shape", shape);
+        for (size_t a = 0; a < grid.size(); ++a) {
+          point.config.SetKey(grid[a].first, grid[a].second[digits[a]]);
+        }
+        point.config.SetKey("seed", seed);
+        try {
+          point.config.Validate();
+        } catch (const InputError& error) {
+          throw InputError(path + ": point " + std::to_string(point.index) + " (" +
+                           PointLabel(*this, point) + "): " + error.what());
+        }
+        point.key = PointKey(point.config, code_version);
+        points.push_back(std::move(point));
+      }
+      bool wrapped = true;  // every axis turned over: this shape is done
+      for (size_t a = grid.size(); a-- > 0;) {
+        if (++digits[a] < grid[a].second.size()) {
+          wrapped = false;
+          break;
+        }
+        digits[a] = 0;
+      }
+      if (wrapped) break;
+    }
+  }
+  return points;
+}
+
+Study ParseStudy(const std::string& toml_text, const std::string& source) {
+  toml::table table;
+  try {
+    table = toml::parse(toml_text, source);
+  } catch (const toml::parse_error& error) {
+    std::ostringstream message;
+    message << source << ": " << error.description() << " (line " << error.source().begin.line
+            << ")";
+    throw InputError(message.str());
+  }
+  Study study;
+  study.path = source;
+  study.name = fs::path(source).stem().string();
+  const std::set<std::string> fit_keys = [] {
+    const auto keys = FitConfig::Keys();
+    return std::set<std::string>(keys.begin(), keys.end());
+  }();
+  bool has_shape = false, has_seed = false, has_shapes = false, has_seeds = false;
+  for (const auto& [key_node, node] : table) {
+    const std::string key(key_node.str());
+    const std::string where = source + ": key '" + key + "'";
+    if (key == "name" || key == "description") {
+      if (!node.is_string()) throw InputError(where + ": expected a string");
+      (key == "name" ? study.name : study.description) = node.as_string()->get();
+    } else if (key == "shapes") {
+      study.shapes = TomlArrayToTexts(where, node);
+      has_shapes = true;
+    } else if (key == "seeds") {
+      study.seeds = TomlArrayToTexts(where, node);
+      has_seeds = true;
+    } else if (key == "grid") {
+      const toml::table* grid = node.as_table();
+      if (grid == nullptr) throw InputError(where + ": expected a table [grid] of arrays");
+      std::vector<std::pair<toml::source_position, std::string>> order;
+      for (const auto& [axis_node, values] : *grid) order.push_back({values.source().begin, std::string(axis_node.str())});
+      // toml++ iterates keys sorted; the file's order is the axis order.
+      std::sort(order.begin(), order.end(), [](const auto& a, const auto& b) {
+        return a.first.line != b.first.line ? a.first.line < b.first.line
+                                            : a.first.column < b.first.column;
+      });
+      for (const auto& [position, axis] : order) {
+        const std::string axis_where = source + ": [grid] key '" + axis + "'";
+        if (axis == "shape" || axis == "seed") {
+          throw InputError(axis_where + ": give the " + axis + "s as the top-level list " + axis +
+                           "s = [...]");
+        }
+        if (axis == "data") throw InputError(axis_where + ": the data folder cannot be a grid axis");
+        if (fit_keys.count(axis) == 0) throw InputError(source + ": [grid]: unknown key '" + axis + "'");
+        std::vector<std::string> values = TomlArrayToTexts(axis_where, *grid->get(axis));
+        FitConfig scratch;
+        for (const auto& value : values) {
+          try {
+            scratch.SetKey(axis, value);
+          } catch (const InputError& error) {
+            throw InputError(source + ": [grid]: " + error.what());
+          }
+        }
+        study.grid.push_back({axis, std::move(values)});
+      }
+    } else {
+      try {
+        study.fixed.SetKey(key, TomlScalarToText(where, node));
+      } catch (const InputError& error) {
+        const std::string message = error.what();
+        throw InputError(message.rfind(source, 0) == 0 ? message : source + ": " + message);
+      }
+      has_shape = has_shape || key == "shape";
+      has_seed = has_seed || key == "seed";
+    }
+  }
+  if (has_shape && has_shapes) throw InputError(source + ": give shape or shapes, not both");
+  if (has_seed && has_seeds) throw InputError(source + ": give seed or seeds, not both");
+  for (const auto& [axis, values] : study.grid) {
+    if (table.contains(axis)) {
+      throw InputError(source + ": key '" + axis + "' is both fixed and a [grid] axis");
+    }
+  }
+  if (study.shapes.empty()) study.shapes = {study.fixed.shape};
+  if (study.seeds.empty()) study.seeds = {std::to_string(study.fixed.seed)};
+  const std::vector<std::string> known = ShapeNames();
+  for (const auto& shape : study.shapes) {
+    if (std::find(known.begin(), known.end(), shape) == known.end()) {
+      throw InputError(source + ": key 'shapes': unknown shape '" + shape +
+                       "' (see `diffeoflow data`)");
+    }
+  }
+  FitConfig scratch;
+  for (const auto& seed : study.seeds) {
+    try {
+      scratch.SetKey("seed", seed);
+    } catch (const InputError& error) {
+      throw InputError(source + ": key 'seeds': " + error.what());
+    }
+  }
+  return study;
+}
+
+Study LoadStudy(const std::string& path) { return ParseStudy(ReadText(path), path); }
+
+json CanonicalPointConfig(const FitConfig& config) {
+  json canonical = config.ToJson();
+  canonical.erase("data");
+  return canonical;
+}
+
+std::string PointKey(const FitConfig& config, const std::string& code_version) {
+  return Sha256(CanonicalPointConfig(config).dump() + "\n" + code_version);
+}
+
+ShardSpec ShardSpec::Parse(const std::string& text) {
+  const auto slash = text.find('/');
+  auto bad = [&] {
+    return InputError("--shard '" + text + "': expected I/N with 0 <= I < N, e.g. 0/4");
+  };
+  if (slash == std::string::npos) throw bad();
+  ShardSpec shard;
+  try {
+    size_t used_i = 0, used_n = 0;
+    shard.index = std::stoi(text.substr(0, slash), &used_i);
+    shard.count = std::stoi(text.substr(slash + 1), &used_n);
+    if (used_i != slash || used_n != text.size() - slash - 1) throw bad();
+  } catch (const std::logic_error&) {
+    throw bad();
+  }
+  if (shard.count < 1 || shard.index < 0 || shard.index >= shard.count) throw bad();
+  return shard;
+}
+
+// ---------------------------------------------------------------- points
+
+json RunPoint(const StudyPoint& point, const std::string& study_name) {
+  json result;
+  result["format"] = kSweepPointFormat;
+  result["key"] = point.key;
+  result["study"] = study_name;
+  result["index"] = point.index;
+  result["config"] = point.config.ToJson();
+  result["verdict"] = kNoVerdict;
+  result["certificate"] = nullptr;
+  const auto start = Clock::now();
+  json times;
+  try {
+    const FitOutcome outcome = RunFit(point.config);
+    result["fit_summary"] = outcome.summary;
+    result["warm_start_summary"] = outcome.warm_start ? json(*outcome.warm_start) : json(nullptr);
+    times["fit_seconds"] = outcome.total_seconds;
+    times["solver_seconds"] = outcome.summary.wall_time_seconds;
+    if (outcome.certificate) {
+      result["verdict"] = outcome.certificate->verdict;
+      result["certificate"] = ToJson(*outcome.certificate);
+    }
+    if (!outcome.summary.IsSolutionUsable()) {
+      throw NumericalError("the solver failed: " + outcome.summary.BriefReport());
+    }
+    const auto eval_start = Clock::now();
+    const EvaluationReport report =
+        EvaluateModel(outcome.model, outcome.demonstrations, point.config.threads);
+    times["eval_seconds"] = std::chrono::duration<double>(Clock::now() - eval_start).count();
+    times["query_microseconds"] = report.query_microseconds;
+    result["evaluation"] = ToJson(report);
+    result["status"] = "ok";
+    result["error"] = "";
+  } catch (const std::exception& error) {
+    result["status"] = "failed";
+    result["error"] = error.what();
+  }
+  times["point_seconds"] = std::chrono::duration<double>(Clock::now() - start).count();
+  result["times"] = times;
+  RecordRun(&result);
+  return result;
+}
+
+std::optional<json> ReadPointResult(const std::string& path, const std::string& expected_key) {
+  std::ifstream file(path, std::ios::binary);
+  if (!file) return std::nullopt;
+  const std::string text((std::istreambuf_iterator<char>(file)), std::istreambuf_iterator<char>());
+  json document = json::parse(text, nullptr, /*allow_exceptions=*/false);
+  if (document.is_discarded() || !document.is_object() ||
+      document.value("format", "") != kSweepPointFormat ||
+      document.value("key", "") != expected_key) {
+    return std::nullopt;
+  }
+  const std::string status = document.value("status", "");
+  if (status != "ok" && status != "failed") return std::nullopt;
+  return document;
+}
+
+// ---------------------------------------------------------------- tables
+
+int Table::Column(const std::string& name) const {
+  const auto it = std::find(columns.begin(), columns.end(), name);
+  return it == columns.end() ? -1 : static_cast<int>(it - columns.begin());
+}
+
+Table BuildTable(const std::vector<json>& results) {
+  std::vector<const json*> sorted;
+  for (const auto& result : results) sorted.push_back(&result);
+  std::stable_sort(sorted.begin(), sorted.end(), [](const json* a, const json* b) {
+    const auto ka = std::make_tuple(a->value("study", ""), a->value("index", 0), a->value("key", ""));
+    const auto kb = std::make_tuple(b->value("study", ""), b->value("index", 0), b->value("key", ""));
+    return ka < kb;
+  });
+  Table table;
+  table.columns = {"study", "index", "point", "status"};
+  const std::vector<std::string> config_columns = ConfigColumns();
+  table.columns.insert(table.columns.end(), config_columns.begin(), config_columns.end());
+  for (const auto& column : ResultColumns()) table.columns.push_back(column.name);
+  for (const json* result : sorted) {
+    std::vector<std::string> row = {CellText(At(*result, "/study")), CellText(At(*result, "/index")),
+                                    CellText(At(*result, "/key")), CellText(At(*result, "/status"))};
+    const json config = At(*result, "/config");
+    for (const auto& key : config_columns) {
+      row.push_back(config.is_object() && config.contains(key) ? CellText(config.at(key)) : "");
+    }
+    for (const auto& column : ResultColumns()) {
+      if (column.name == "verdict") {
+        row.push_back(Verdict(*result));
+      } else if (column.name == "integrated_rollouts") {
+        const json methods = At(*result, "/evaluation/rollout_methods");
+        row.push_back(methods.is_array() ? std::to_string(CountOf(methods, "integrated")) : "");
+      } else if (column.name == "evaluation_failures") {
+        const json failures = At(*result, "/evaluation/failures");
+        row.push_back(failures.is_array() ? std::to_string(failures.size()) : "");
+      } else {
+        row.push_back(CellText(At(*result, column.pointer)));
+      }
+    }
+    table.rows.push_back(std::move(row));
+  }
+  return table;
+}
+
+Table FilterAndSortTable(const Table& table, const TableOptions& options) {
+  Table out;
+  out.columns = table.columns;
+  const int verdict_column = table.Column("verdict");
+  const std::set<std::string> allowed = {"certified", "checked", "violated", kNoVerdict};
+  for (const auto& verdict : options.verdicts) {
+    if (allowed.count(verdict) == 0) {
+      throw InputError("--verdict: unknown verdict '" + verdict +
+                       "' (expected certified, checked, violated or none)");
+    }
+  }
+  for (const auto& row : table.rows) {
+    if (options.verdicts.empty() ||
+        std::find(options.verdicts.begin(), options.verdicts.end(), row[verdict_column]) !=
+            options.verdicts.end()) {
+      out.rows.push_back(row);
+    }
+  }
+  if (!options.sort_by.empty()) {
+    const int column = table.Column(options.sort_by);
+    if (column < 0) throw InputError("--sort-by: unknown column '" + options.sort_by + "'");
+    const bool descending = options.descending;
+    std::stable_sort(out.rows.begin(), out.rows.end(), [&](const auto& a, const auto& b) {
+      double x = 0.0, y = 0.0;
+      const int ra = CellRank(a[column], &x), rb = CellRank(b[column], &y);
+      if (ra != rb) return ra < rb;  // empty cells last either way
+      if (ra == 0) return descending ? x > y : x < y;
+      if (ra == 1) return descending ? a[column] > b[column] : a[column] < b[column];
+      return false;
+    });
+  }
+  return out;
+}
+
+std::string FormatCsv(const Table& table) {
+  auto cell = [](const std::string& text) {
+    if (text.find_first_of(",\"\n\r") == std::string::npos) return text;
+    std::string quoted = "\"";
+    for (char c : text) quoted += c == '"' ? std::string("\"\"") : std::string(1, c);
+    return quoted + "\"";
+  };
+  std::string csv;
+  auto line = [&](const std::vector<std::string>& cells) {
+    for (size_t i = 0; i < cells.size(); ++i) csv += (i ? "," : "") + cell(cells[i]);
+    csv += "\n";
+  };
+  line(table.columns);
+  for (const auto& row : table.rows) line(row);
+  return csv;
+}
+
+Table ParseCsv(const std::string& text, const std::string& source) {
+  std::vector<std::vector<std::string>> records;
+  std::vector<std::string> record;
+  std::string cell;
+  bool quoted = false, cell_started = false;
+  for (size_t i = 0; i < text.size(); ++i) {
+    const char c = text[i];
+    if (quoted) {
+      if (c == '"' && i + 1 < text.size() && text[i + 1] == '"') {
+        cell += '"';
+        ++i;
+      } else if (c == '"') {
+        quoted = false;
+      } else {
+        cell += c;
+      }
+    } else if (c == '"') {
+      quoted = true;
+      cell_started = true;
+    } else if (c == ',') {
+      record.push_back(std::move(cell));
+      cell.clear();
+      cell_started = true;
+    } else if (c == '\n' || c == '\r') {
+      if (c == '\r' && i + 1 < text.size() && text[i + 1] == '\n') ++i;
+      record.push_back(std::move(cell));
+      cell.clear();
+      records.push_back(std::move(record));
+      record.clear();
+      cell_started = false;
+    } else {
+      cell += c;
+      cell_started = true;
+    }
+  }
+  if (quoted) throw InputError(source + ": unterminated quoted cell");
+  if (cell_started || !cell.empty()) {
+    record.push_back(std::move(cell));
+    records.push_back(std::move(record));
+  }
+  if (records.empty()) throw InputError(source + ": empty table (no header line)");
+  Table table;
+  table.columns = records.front();
+  for (size_t r = 1; r < records.size(); ++r) {
+    if (records[r].size() != table.columns.size()) {
+      throw InputError(source + ": line " + std::to_string(r + 1) + " has " +
+                       std::to_string(records[r].size()) + " cells, the header " +
+                       std::to_string(table.columns.size()));
+    }
+    table.rows.push_back(std::move(records[r]));
+  }
+  return table;
+}
+
+std::string FormatMarkdown(const Table& table, const std::string& title) {
+  const std::vector<std::string> config_columns = ConfigColumns();
+  std::vector<std::string> varying, fixed;
+  for (const auto& key : config_columns) {
+    const int c = table.Column(key);
+    bool differs = false;
+    for (const auto& row : table.rows) differs = differs || row[c] != table.rows.front()[c];
+    if (key == "shape" || key == "seed") continue;  // placed first and last below
+    if (differs) {
+      varying.push_back(key);
+    } else if (!table.rows.empty()) {
+      fixed.push_back(key + " = " + Shorten(table.rows.front()[c], 6));
+    }
+  }
+  int failed = 0;
+  const int status_column = table.Column("status");
+  for (const auto& row : table.rows) failed += row[status_column] == "failed";
+  std::vector<std::string> shown = {"index", "shape"};
+  shown.insert(shown.end(), varying.begin(), varying.end());
+  shown.push_back("seed");
+  for (const char* column : {"status", "rmse", "dtw_per_length", "swept_error_area",
+                             "final_distance", "velocity_rmse", "verdict", "min_det_J",
+                             "fraction_reaching_goal", "fit_termination", "fit_final_cost",
+                             "point_seconds"}) {
+    shown.push_back(column);
+  }
+  if (failed > 0) shown.push_back("error");
+  std::ostringstream md;
+  md << "# Sweep: " << (title.empty() ? "(unnamed)" : title) << "\n\n"
+     << table.rows.size() << " points, " << failed << " failed. "
+     << "Every column, at full precision: `table.csv`.\n\n";
+  if (!fixed.empty()) {
+    md << "Fixed in every row: ";
+    for (size_t i = 0; i < fixed.size(); ++i) md << (i ? ", " : "") << "`" << fixed[i] << "`";
+    md << ".\n\n";
+  }
+  md << "|";
+  for (const auto& column : shown) md << " " << column << " |";
+  md << "\n|";
+  for (size_t i = 0; i < shown.size(); ++i) md << "---|";
+  md << "\n";
+  for (const auto& row : table.rows) {
+    md << "|";
+    for (const auto& column : shown) {
+      const int c = table.Column(column);
+      std::string cell = c < 0 ? "" : row[c];
+      if (column == "error" && cell.size() > 80) cell = cell.substr(0, 77) + "...";
+      const bool is_config =
+          std::find(config_columns.begin(), config_columns.end(), column) != config_columns.end();
+      md << " " << MarkdownCell(Shorten(cell, is_config ? 6 : 4)) << " |";
+    }
+    md << "\n";
+  }
+  return md.str();
+}
+
+bool IsTimingOrProvenanceColumn(const std::string& column) {
+  static const std::set<std::string> columns = {
+      "fit_seconds", "solver_seconds", "eval_seconds", "point_seconds", "query_microseconds",
+      "code_version", "host", "cpu_model", "created", "point"};
+  return columns.count(column) > 0;
+}
+
+std::vector<std::string> CompareTables(const Table& a, const Table& b) {
+  std::vector<std::string> differences;
+  std::vector<std::pair<int, int>> shared;
+  for (size_t i = 0; i < a.columns.size(); ++i) {
+    if (IsTimingOrProvenanceColumn(a.columns[i])) continue;
+    const int j = b.Column(a.columns[i]);
+    if (j < 0) {
+      differences.push_back("column '" + a.columns[i] + "' is only in the first table");
+    } else {
+      shared.push_back({static_cast<int>(i), j});
+    }
+  }
+  for (const auto& column : b.columns) {
+    if (!IsTimingOrProvenanceColumn(column) && a.Column(column) < 0) {
+      differences.push_back("column '" + column + "' is only in the second table");
+    }
+  }
+  if (a.rows.size() != b.rows.size()) {
+    differences.push_back(std::to_string(a.rows.size()) + " rows against " +
+                          std::to_string(b.rows.size()));
+  }
+  const size_t rows = std::min(a.rows.size(), b.rows.size());
+  for (size_t r = 0; r < rows; ++r) {
+    for (const auto& [i, j] : shared) {
+      if (a.rows[r][i] != b.rows[r][j]) {
+        differences.push_back("row " + std::to_string(r + 1) + ", " + a.columns[i] + ": '" +
+                              a.rows[r][i] + "' against '" + b.rows[r][j] + "'");
+      }
+    }
+  }
+  return differences;
+}
+
+std::vector<json> ReadResults(const std::string& dir, std::ostream* warnings) {
+  std::vector<json> results;
+  for (auto& stored : ReadStoredResults(dir, warnings)) results.push_back(std::move(stored.document));
+  return results;
+}
+
+void WriteTables(const std::string& dir, const Table& table, const std::string& title) {
+  WriteFileAtomically((fs::path(dir) / "table.csv").string(), FormatCsv(table));
+  WriteFileAtomically((fs::path(dir) / "table.md").string(), FormatMarkdown(table, title));
+}
+
+// ---------------------------------------------------------------- sweeps
+
+std::string FormatProgress(int done, int total, int failed, int ran, int remaining,
+                           double elapsed_seconds) {
+  std::string line = std::to_string(done) + "/" + std::to_string(total) + " done";
+  if (failed > 0) line += ", " + std::to_string(failed) + " failed";
+  line += ", elapsed " + FormatClock(elapsed_seconds) + ", ETA ";
+  if (remaining == 0) return line + FormatClock(0.0);
+  if (ran == 0) return line + "?";
+  return line + FormatClock(elapsed_seconds / ran * remaining);
+}
+
+SweepReport RunSweep(const Study& study, const std::string& study_text,
+                     const SweepOptions& options, std::ostream* log) {
+  if (options.jobs < 1) throw InputError("--jobs must be >= 1");
+  if (options.out_dir.empty()) throw InputError("--out: the output folder is empty");
+  const auto start = Clock::now();
+  const std::vector<StudyPoint> points = study.Expand();
+  std::error_code error;
+  fs::create_directories(fs::path(options.out_dir) / "points", error);
+  if (error) {
+    throw InputError(options.out_dir + ": cannot create the output folder (" + error.message() + ")");
+  }
+  WriteFileAtomically((fs::path(options.out_dir) / "config.toml").string(), study_text);
+
+  SweepReport report;
+  report.total = static_cast<int>(points.size());
+  std::vector<const StudyPoint*> pending;
+  for (const auto& point : points) {
+    if (!options.shard.Contains(point.index)) continue;
+    ++report.in_shard;
+    const auto existing = ReadPointResult(PointPath(options.out_dir, point.key), point.key);
+    // A failed point is kept (the same config and code fail the same way)
+    // unless asked to retry.
+    if (existing && !(options.retry_failed && existing->value("status", "") == "failed")) {
+      ++report.skipped;
+    } else {
+      pending.push_back(&point);
+    }
+  }
+  if (log && !options.progress) {
+    *log << "sweep " << study.name << ": " << report.total << " points, " << report.in_shard
+         << " in shard " << options.shard.index << "/" << options.shard.count << ", "
+         << report.skipped << " already done, " << pending.size() << " to run with "
+         << options.jobs << " job(s)\n";
+  }
+
+  std::mutex mutex;
+  std::condition_variable finished;
+  std::atomic<size_t> next{0};
+  std::exception_ptr fatal;
+  bool all_done = pending.empty();
+  auto elapsed = [&] { return std::chrono::duration<double>(Clock::now() - start).count(); };
+  auto progress_line = [&] {
+    return FormatProgress(report.skipped + report.ran, report.in_shard, report.failed, report.ran,
+                          static_cast<int>(pending.size()) - report.ran, elapsed());
+  };
+  auto draw = [&] {  // caller holds mutex
+    std::cerr << "\r" << progress_line() << "\x1b[K" << std::flush;
+  };
+  auto worker = [&] {
+    while (true) {
+      {
+        std::lock_guard<std::mutex> lock(mutex);
+        if (fatal) return;
+      }
+      const size_t i = next.fetch_add(1);
+      if (i >= pending.size()) return;
+      const StudyPoint& point = *pending[i];
+      try {
+        const json result = RunPoint(point, study.name);
+        WriteFileAtomically(PointPath(options.out_dir, point.key), result.dump(1) + "\n");
+        std::lock_guard<std::mutex> lock(mutex);
+        ++report.ran;
+        const bool failed = result.value("status", "") == "failed";
+        report.failed += failed;
+        if (options.progress) {
+          draw();
+        } else if (log) {
+          *log << "[" << progress_line() << "] point " << point.index << " (" << PointLabel(study, point)
+               << "): " << (failed ? "failed: " + result.value("error", "") : "ok")
+               << ", rmse " << Shorten(CellText(At(result, "/evaluation/mean/rmse")), 4)
+               << ", verdict " << Verdict(result) << ", "
+               << Shorten(CellText(At(result, "/times/point_seconds")), 3) << " s\n";
+        }
+      } catch (...) {
+        std::lock_guard<std::mutex> lock(mutex);
+        if (!fatal) fatal = std::current_exception();
+        return;
+      }
+    }
+  };
+  std::thread ticker;
+  if (options.progress) {
+    ticker = std::thread([&] {
+      std::unique_lock<std::mutex> lock(mutex);
+      draw();
+      while (!finished.wait_for(lock, std::chrono::seconds(1), [&] { return all_done; })) draw();
+      draw();
+      std::cerr << "\n";
+    });
+  }
+  {
+    std::vector<std::thread> workers;
+    const int jobs = std::min<int>(options.jobs, std::max<size_t>(1, pending.size()));
+    for (int j = 0; j < jobs; ++j) workers.emplace_back(worker);
+    for (auto& thread : workers) thread.join();
+  }
+  {
+    std::lock_guard<std::mutex> lock(mutex);
+    all_done = true;
+  }
+  finished.notify_all();
+  if (ticker.joinable()) ticker.join();
+  if (fatal) std::rethrow_exception(fatal);
+
+  // The table covers every point of the study found in the folder, so
+  // shards sharing one folder see each other's results.
+  std::vector<json> results;
+  for (const auto& point : points) {
+    auto result = ReadPointResult(PointPath(options.out_dir, point.key), point.key);
+    if (!result) continue;
+    (*result)["index"] = point.index;  // the current expansion's, should the file predate it
+    (*result)["study"] = study.name;
+    results.push_back(std::move(*result));
+  }
+  report.table = FilterAndSortTable(BuildTable(results), options.table);
+  WriteTables(options.out_dir, report.table, study.name);
+  report.seconds = elapsed();
+  return report;
+}
+
+MergeReport MergeSweeps(const std::vector<std::string>& dirs, const std::string& out_dir,
+                        const TableOptions& options, std::ostream* warnings) {
+  if (dirs.empty()) throw InputError("merge: no folders given");
+  MergeReport report;
+  std::error_code error;
+  fs::create_directories(fs::path(out_dir) / "points", error);
+  if (error) throw InputError(out_dir + ": cannot create the output folder (" + error.message() + ")");
+  std::map<std::string, StoredResult> by_key;
+  for (const auto& dir : dirs) {
+    if (!fs::is_directory(fs::path(dir) / "points")) {
+      throw InputError(dir + ": not a sweep folder (no points/ in it)");
+    }
+    for (auto& stored : ReadStoredResults(dir, warnings)) {
+      const std::string key = stored.document.value("key", "");
+      if (by_key.count(key) > 0) {
+        ++report.duplicates;
+        continue;
+      }
+      by_key.emplace(key, std::move(stored));
+    }
+  }
+  std::vector<json> results;
+  for (auto& [key, stored] : by_key) {
+    const std::string target = PointPath(out_dir, key);
+    if (!ReadPointResult(target, key)) {
+      WriteFileAtomically(target, stored.text);
+      ++report.copied;
+    }
+    results.push_back(std::move(stored.document));
+  }
+  report.points = static_cast<int>(results.size());
+  report.table = FilterAndSortTable(BuildTable(results), options);
+  WriteTables(out_dir, report.table, TableTitle(results));
+  return report;
+}
+
+}  // namespace diffeoflow

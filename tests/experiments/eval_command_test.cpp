@@ -1,0 +1,176 @@
+// diffeoflow eval through the command line: the certificate in the report
+// and the JSON, the figure (decoded by libpng, independently of cairo), and
+// the exit status of a violated model with and without --allow-unstable.
+#include <gtest/gtest.h>
+#include <png.h>
+#include <sys/wait.h>
+
+#include <algorithm>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <sstream>
+
+#include <nlohmann/json.hpp>
+
+#include "problems/model.hpp"
+#include "problems/rff_field.hpp"
+#include "problems/shape_catalog.hpp"
+
+namespace diffeoflow {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string TempPath(const std::string& name) { return ::testing::TempDir() + "eval_command_test_" + name; }
+
+struct CliResult {
+  int status;
+  std::string out, err;
+};
+
+std::string ReadAll(const std::string& path) {
+  std::ifstream file(path);
+  std::stringstream text;
+  text << file.rdbuf();
+  return text.str();
+}
+
+CliResult RunCli(const std::string& args) {
+  // ctest runs the tests of this file as concurrent processes: one capture
+  // file pair per test.
+  const std::string test = ::testing::UnitTest::GetInstance()->current_test_info()->name();
+  const std::string out_path = TempPath(test + ".out"), err_path = TempPath(test + ".err");
+  const std::string command = std::string(DIFFEOFLOW_CLI) + " " + args + " >" + out_path + " 2>" + err_path;
+  const int status = std::system(command.c_str());
+  CliResult result{WIFEXITED(status) ? WEXITSTATUS(status) : -1, ReadAll(out_path), ReadAll(err_path)};
+  fs::remove(out_path);
+  fs::remove(err_path);
+  return result;
+}
+
+struct PngSize {
+  bool ok = false;
+  int width = 0, height = 0, non_white = 0;
+};
+
+PngSize DecodePng(const std::string& path) {
+  PngSize result;
+  png_image image;
+  std::memset(&image, 0, sizeof(image));
+  image.version = PNG_IMAGE_VERSION;
+  if (!png_image_begin_read_from_file(&image, path.c_str())) return result;
+  image.format = PNG_FORMAT_RGB;
+  std::vector<unsigned char> rgb(PNG_IMAGE_SIZE(image));
+  if (!png_image_finish_read(&image, nullptr, rgb.data(), 0, nullptr)) {
+    png_image_free(&image);
+    return result;
+  }
+  result.ok = true;
+  result.width = static_cast<int>(image.width);
+  result.height = static_cast<int>(image.height);
+  for (size_t k = 0; k + 2 < rgb.size(); k += 3) {
+    if (rgb[k] < 250 || rgb[k + 1] < 250 || rgb[k + 2] < 250) ++result.non_white;
+  }
+  return result;
+}
+
+nlohmann::json ReadJson(const std::string& path) {
+  std::ifstream file(path);
+  EXPECT_TRUE(file.good()) << path;
+  return nlohmann::json::parse(file);
+}
+
+TEST(EvalCommandTest, WritesTheCertificateAndAFigure) {
+  const std::string model_path = TempPath("synthetic.json"), json_path = TempPath("synthetic_eval.json");
+  const std::string png_path = TempPath("synthetic.png");
+  const CliResult fit = RunCli("fit --shape synthetic --solver ridge --loss latent --integrator euler --steps 1 "
+                               "--features 100 --out " + model_path);
+  ASSERT_EQ(fit.status, 0) << fit.out << fit.err;
+  fs::remove(png_path);
+  const CliResult eval = RunCli("eval " + model_path + " --certify-resolution 9 --plot " + png_path +
+                                " --json " + json_path);
+  ASSERT_EQ(eval.status, 0) << eval.out << eval.err;
+  EXPECT_NE(eval.out.find("certificate:"), std::string::npos) << eval.out;
+  EXPECT_NE(eval.out.find("figure written to " + png_path), std::string::npos) << eval.out;
+
+  const nlohmann::json json = ReadJson(json_path);
+  ASSERT_TRUE(json.contains("certificate")) << json.dump(1);
+  const nlohmann::json& certificate = json["certificate"];
+  ASSERT_TRUE(certificate.is_object());
+  EXPECT_NE(certificate.value("verdict", ""), "violated") << certificate.dump(1);
+  EXPECT_EQ(certificate["grid_points"], 81);
+  EXPECT_EQ(certificate["options"]["resolution"], 9);
+  EXPECT_TRUE(json.contains("mean"));
+
+  const PngSize png = DecodePng(png_path);
+  ASSERT_TRUE(png.ok);
+  EXPECT_EQ(png.width, 760);
+  EXPECT_EQ(png.height, 800);
+  EXPECT_GT(png.non_white, png.width * png.height / 50);
+
+  const CliResult skipped = RunCli("eval " + model_path + " --no-certify --json " + json_path);
+  ASSERT_EQ(skipped.status, 0) << skipped.err;
+  EXPECT_TRUE(ReadJson(json_path)["certificate"].is_null());
+
+  // A bad figure name fails at once and writes nothing.
+  const std::string bad_plot = TempPath("synthetic.gif");
+  const CliResult bad = RunCli("eval " + model_path + " --no-certify --plot " + bad_plot);
+  EXPECT_NE(bad.status, 0);
+  EXPECT_NE(bad.err.find(bad_plot), std::string::npos) << bad.err;
+  EXPECT_FALSE(fs::exists(bad_plot));
+  for (const auto& path : {model_path, json_path, png_path}) fs::remove(path);
+}
+
+// The fold of certificate_test: one Euler step of size 1 with RFF weights
+// ~3, so x + V(x) folds (det J <= 0 somewhere in the data box); on the
+// synthetic shape so that eval finds its demonstrations without data.
+Model FoldingModel() {
+  const DemonstrationSet demos = LoadShape("synthetic", std::nullopt);
+  Model model;
+  model.shape = demos.shape;
+  model.field = std::make_unique<RffField>(2, 20, 6.0, 11);
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> uniform(-3.0, 3.0);
+  Eigen::VectorXd theta(model.field->NumParameters());
+  for (Eigen::Index p = 0; p < theta.size(); ++p) theta[p] = uniform(rng);
+  model.field->SetParameters(theta);
+  model.flow.integrator = "euler";
+  model.flow.steps = 1;
+  model.flow.horizon = 1.0;
+  model.goal = demos.goal;
+  model.normalisation = demos.normalisation;
+  return model;
+}
+
+TEST(EvalCommandTest, AViolatedModelFailsUnlessAllowedAndStillWritesItsFiles) {
+  const std::string model_path = TempPath("fold.json"), json_path = TempPath("fold_eval.json");
+  const std::string svg_path = TempPath("fold.svg");
+  std::ofstream(model_path) << FoldingModel().ToJson().dump(1);
+  fs::remove(json_path);
+  fs::remove(svg_path);
+
+  const CliResult failing =
+      RunCli("eval " + model_path + " --certify-resolution 9 --json " + json_path + " --plot " + svg_path);
+  EXPECT_NE(failing.status, 0);
+  // One line on stderr, naming the verdict.
+  EXPECT_EQ(failing.err.rfind("diffeoflow: error: violated", 0), 0u) << failing.err;
+  EXPECT_EQ(std::count(failing.err.begin(), failing.err.end(), '\n'), 1) << failing.err;
+  // The files are written before the failure, and record it.
+  EXPECT_EQ(ReadJson(json_path)["certificate"]["verdict"], "violated");
+  EXPECT_TRUE(fs::exists(svg_path));
+  EXPECT_NE(ReadAll(svg_path).find("<svg"), std::string::npos);
+
+  const CliResult allowed = RunCli("eval " + model_path + " --certify-resolution 9 --allow-unstable");
+  EXPECT_EQ(allowed.status, 0) << allowed.err;
+  EXPECT_NE(allowed.out.find("violated"), std::string::npos) << allowed.out;
+
+  const CliResult unchecked = RunCli("eval " + model_path + " --no-certify");
+  EXPECT_EQ(unchecked.status, 0) << unchecked.err;
+  for (const auto& path : {model_path, json_path, svg_path}) fs::remove(path);
+}
+
+}  // namespace
+}  // namespace diffeoflow
