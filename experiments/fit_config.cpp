@@ -182,7 +182,9 @@ const std::map<std::string, KeyHandler>& Handlers() {
   return handlers;
 }
 
-std::string TomlValueToText(const std::string& key, const toml::node& node) {
+}  // namespace
+
+std::string TomlValueToText(const std::string& where, const toml::node& node) {
   if (auto s = node.as_string()) return s->get();
   if (auto i = node.as_integer()) return std::to_string(i->get());
   if (auto f = node.as_floating_point()) return FormatReal(f->get());
@@ -191,15 +193,15 @@ std::string TomlValueToText(const std::string& key, const toml::node& node) {
     std::string text;
     for (size_t i = 0; i < array->size(); ++i) {
       const toml::node& item = *array->get(i);
-      if (item.is_array() || item.is_table()) break;
-      text += (i ? "," : "") + TomlValueToText(key, item);
+      if (item.is_array() || item.is_table()) {
+        throw InputError(where + ": expected a flat array, got a nested one");
+      }
+      text += (i ? "," : "") + TomlValueToText(where, item);
     }
     return text;
   }
-  throw InputError("key '" + key + "': expected a string, number, boolean or flat array");
+  throw InputError(where + ": expected a string, number, boolean or flat array");
 }
-
-}  // namespace
 
 void FitConfig::SetKey(const std::string& key, const std::string& value) {
   const auto& handlers = Handlers();
@@ -257,7 +259,7 @@ void ApplyTomlFile(const std::string& path, FitConfig* config) {
   for (const auto& [key, node] : table) {
     const std::string name(key.str());
     try {
-      config->SetKey(name, TomlValueToText(name, node));
+      config->SetKey(name, TomlValueToText("key '" + name + "'", node));
     } catch (const InputError& error) {
       throw InputError(path + ": " + error.what());
     }

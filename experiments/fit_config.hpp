@@ -14,6 +14,7 @@
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
+#include <toml++/toml.h>
 #include <vector>
 
 #include "problems/collocation.hpp"
@@ -92,6 +93,10 @@ struct FitConfig {
   // Euler step); throws InputError.
   void Validate() const;
 };
+
+// A TOML scalar or flat array as SetKey's text (arrays comma separated,
+// reals to 17 digits); throws InputError starting with `where` otherwise.
+std::string TomlValueToText(const std::string& where, const toml::node& node);
 
 // Applies a TOML file's keys (a flat table) to config; throws InputError
 // naming the file and the key on an unknown key, a bad value or bad TOML.

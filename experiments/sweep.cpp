@@ -42,27 +42,6 @@ std::string FormatReal(double value) {
   return text;
 }
 
-// The same rendering as ApplyTomlFile, so a study's fixed keys mean exactly
-// what they mean in `fit --config`.
-std::string TomlScalarToText(const std::string& where, const toml::node& node) {
-  if (auto s = node.as_string()) return s->get();
-  if (auto i = node.as_integer()) return std::to_string(i->get());
-  if (auto f = node.as_floating_point()) return FormatReal(f->get());
-  if (auto b = node.as_boolean()) return b->get() ? "true" : "false";
-  if (auto array = node.as_array()) {
-    std::string text;
-    for (size_t i = 0; i < array->size(); ++i) {
-      const toml::node& item = *array->get(i);
-      if (item.is_array() || item.is_table()) {
-        throw InputError(where + ": expected a flat array, got a nested one");
-      }
-      text += (i ? "," : "") + TomlScalarToText(where, item);
-    }
-    return text;
-  }
-  throw InputError(where + ": expected a string, number, boolean or flat array");
-}
-
 std::vector<std::string> TomlArrayToTexts(const std::string& where, const toml::node& node) {
   const toml::array* array = node.as_array();
   if (array == nullptr || array->empty()) {
@@ -70,7 +49,7 @@ std::vector<std::string> TomlArrayToTexts(const std::string& where, const toml::
   }
   std::vector<std::string> texts;
   for (size_t i = 0; i < array->size(); ++i) {
-    texts.push_back(TomlScalarToText(where + "[" + std::to_string(i) + "]", *array->get(i)));
+    texts.push_back(TomlValueToText(where + "[" + std::to_string(i) + "]", *array->get(i)));
   }
   return texts;
 }
@@ -371,7 +350,7 @@ Study ParseStudy(const std::string& toml_text, const std::string& source) {
       }
     } else {
       try {
-        study.fixed.SetKey(key, TomlScalarToText(where, node));
+        study.fixed.SetKey(key, TomlValueToText(where, node));
       } catch (const InputError& error) {
         const std::string message = error.what();
         throw InputError(message.rfind(source, 0) == 0 ? message : source + ": " + message);

@@ -21,4 +21,4 @@ echo "main job: fitting shape '$shape'"
 mkdir -p out
 "$program" fit --shape "$shape" "${data_args[@]}" --out "out/$shape.json"
 "$program" eval "out/$shape.json" "${data_args[@]}" --json "out/$shape.eval.json" \
-  --rollouts "out/$shape.rollouts.csv"
+  --rollouts "out/$shape.rollouts.csv" --plot "out/$shape.png"
