@@ -50,12 +50,15 @@ struct FitConfig {
   // keys collocation (layout), collocation_points (per coordinate),
   // collocation_box_scale, smoothness_weight (DV), value_weight (V),
   // barrier_weight, det_floor. collocation.seed is the fit's seed.
-  // Default: the barrier det J >= 0.01 at 15 x 15 points of the 3x box, no
-  // smoothness term (on LASA Angle it raised the rollout RMSE by 20% at
-  // smoothness_weight 1e-3, while the barrier left it unchanged).
+  // Default: the barrier det J >= 0.01 at 15 x 15 points of the 3x box,
+  // with weight 1e4, so that a point at det J = 0 costs c/2 (c = N / n,
+  // about 7 on LASA), like a data point off by sqrt(c); weight 1 hardly acts
+  // (LASA DoubleBendedLine kept det J = 3e-5 and stuck rollouts with it).
+  // No smoothness term: on LASA Angle it raised the rollout RMSE by 20% at
+  // smoothness_weight 1e-3, while the barrier left it unchanged.
   CollocationOptions collocation = [] {
     CollocationOptions defaults;
-    defaults.barrier_weight = 1.0;
+    defaults.barrier_weight = 1e4;
     defaults.det_floor = 0.01;
     return defaults;
   }();

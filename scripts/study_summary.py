@@ -1,0 +1,85 @@
+#!/usr/bin/env python3
+"""Summarise a sweep's table.csv by one grid key, as Markdown on stdout.
+
+    scripts/study_summary.py DIR/table.csv --by barrier_weight [--baseline 0]
+
+Per value of the key: points, mean RMSE, mean DTW per length, mean final
+distance, the smallest min det J and how many rows have min det J <= 0, the
+verdict counts, mean fit time. With --baseline: per shape, the RMSE of each
+other value relative to the baseline's, with the mean ratio, the ratio of the
+means and the worst shape. Rows that failed are counted and left out of the
+means.
+"""
+import argparse
+import collections
+import csv
+import statistics
+import sys
+
+
+def number(row, column):
+    try:
+        return float(row[column])
+    except (KeyError, ValueError):
+        return float("nan")
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("table")
+    parser.add_argument("--by", required=True, help="the grid key to group by")
+    parser.add_argument("--baseline", help="the value of --by to compare against")
+    args = parser.parse_args()
+
+    with open(args.table, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    if not rows or args.by not in rows[0]:
+        sys.exit(f"{args.table}: no rows, or no column '{args.by}'")
+    groups = collections.OrderedDict()
+    for row in rows:
+        groups.setdefault(row[args.by], []).append(row)
+
+    print(f"| {args.by} | points | failed | mean RMSE | mean DTW/length | mean final distance "
+          "| smallest min det J | rows with min det J <= 0 | certified | checked | violated "
+          "| mean fit s |")
+    print("|---" * 12 + "|")
+    for value, group in groups.items():
+        ok = [row for row in group if row["status"] == "ok"]
+        verdicts = collections.Counter(row["verdict"] for row in ok)
+        dets = [number(row, "min_det_J") for row in ok]
+
+        def mean(column):
+            return statistics.fmean(number(row, column) for row in ok) if ok else float("nan")
+
+        print(f"| {value} | {len(group)} | {len(group) - len(ok)} | {mean('rmse'):.4g} "
+              f"| {mean('dtw_per_length'):.4g} | {mean('final_distance'):.4g} "
+              f"| {min(dets) if dets else float('nan'):.4g} | {sum(d <= 0 for d in dets)} "
+              f"| {verdicts['certified']} | {verdicts['checked']} | {verdicts['violated']} "
+              f"| {mean('fit_seconds'):.3g} |")
+
+    if args.baseline is None:
+        return
+    if args.baseline not in groups:
+        sys.exit(f"{args.table}: no rows with {args.by} = {args.baseline}")
+    base = {row["shape"]: number(row, "rmse") for row in groups[args.baseline]
+            if row["status"] == "ok"}
+    for value, group in groups.items():
+        if value == args.baseline:
+            continue
+        ratios = {row["shape"]: number(row, "rmse") / base[row["shape"]]
+                  for row in group if row["status"] == "ok" and row["shape"] in base}
+        if not ratios:
+            continue
+        paired = list(ratios)
+        mean_base = statistics.fmean(base[shape] for shape in paired)
+        mean_value = statistics.fmean(base[shape] * ratios[shape] for shape in paired)
+        worst = max(ratios, key=ratios.get)
+        print()
+        print(f"{args.by} = {value} against {args.baseline}, {len(paired)} shapes: mean RMSE "
+              f"{mean_value:.4g} vs {mean_base:.4g} (ratio of means {mean_value / mean_base:.4f}); "
+              f"mean per-shape ratio {statistics.fmean(ratios.values()):.4f}; worst shape "
+              f"{worst} ({ratios[worst]:.4f}).")
+
+
+if __name__ == "__main__":
+    main()
