@@ -185,6 +185,23 @@ double RelativeError(const Eigen::VectorXd& a, const Eigen::VectorXd& b) {
   return (a - b).lpNorm<Eigen::Infinity>() / b.lpNorm<Eigen::Infinity>();
 }
 
+// The adjoint override against the default J^T r on one block subset (all
+// blocks when empty): the two paths only reorder sums, so cost agrees to
+// cost_tolerance relative and the gradient to 1e-10 relative.
+void ExpectAdjointMatchesDefault(const DemonstrationFitProblem& problem, const Eigen::VectorXd& theta,
+                                 const std::vector<int>& blocks, double cost_tolerance,
+                                 double* cost, Eigen::VectorXd* gradient) {
+  const int P = problem.NumParameters();
+  double cost_default = 0.0;
+  Eigen::VectorXd gradient_default(P);
+  gradient->resize(P);
+  ASSERT_TRUE(problem.CostAndGradient(blocks, theta.data(), cost, gradient->data()));
+  ASSERT_TRUE(problem.FitProblem::CostAndGradient(blocks, theta.data(), &cost_default,
+                                                  gradient_default.data()));
+  EXPECT_NEAR(*cost, cost_default, cost_tolerance * cost_default);
+  EXPECT_LE(RelativeError(*gradient, gradient_default), 1e-10);
+}
+
 class VelocityAdjointTest : public ::testing::TestWithParam<AdjointCase> {};
 
 TEST_P(VelocityAdjointTest, MatchesDefaultGradientAndCentralDifferences) {
@@ -208,14 +225,9 @@ TEST_P(VelocityAdjointTest, MatchesDefaultGradientAndCentralDifferences) {
   if (GetParam().tikhonov > 0.0) subsets.push_back({4, 1});  // a minibatch with the Tikhonov block
   for (const std::vector<int>& blocks : subsets) {
     SCOPED_TRACE(::testing::Message() << blocks.size() << " blocks (0: all)");
-    double cost = 0.0, cost_default = 0.0;
-    Eigen::VectorXd gradient(P), gradient_default(P);
-    ASSERT_TRUE(problem.CostAndGradient(blocks, theta.data(), &cost, gradient.data()));
-    ASSERT_TRUE(problem.FitProblem::CostAndGradient(blocks, theta.data(), &cost_default,
-                                                    gradient_default.data()));
-    // The same quantities up to rounding: the two paths only reorder sums.
-    EXPECT_NEAR(cost, cost_default, 1e-13 * cost_default);
-    EXPECT_LE(RelativeError(gradient, gradient_default), 1e-10);
+    double cost = 0.0;
+    Eigen::VectorXd gradient;
+    ExpectAdjointMatchesDefault(problem, theta, blocks, 1e-13, &cost, &gradient);
 
     // The cost of the same blocks, from the residuals alone.
     auto cost_of = [&](const Eigen::VectorXd& p) {
@@ -331,14 +343,9 @@ TEST_P(CollocationBlockTest, JacobiansAndAdjointGradientMatchCentralDifferences)
   const std::vector<std::vector<int>> subsets = {
       {}, {problem.NumBlocks() - 1}, {problem.NumBlocks() - 2, 0, 4}, {4}, {5, 1}};
   for (const std::vector<int>& blocks : subsets) {
-    double cost = 0.0, cost_default = 0.0;
-    Eigen::VectorXd gradient(P), gradient_default(P);
-    ASSERT_TRUE(problem.CostAndGradient(blocks, theta.data(), &cost, gradient.data()));
-    ASSERT_TRUE(problem.FitProblem::CostAndGradient(blocks, theta.data(), &cost_default,
-                                                    gradient_default.data()));
-    // Same quantities, sums reordered: rounding only.
-    EXPECT_NEAR(cost, cost_default, 1e-12 * cost_default);
-    EXPECT_LE(RelativeError(gradient, gradient_default), 1e-10);
+    double cost = 0.0;
+    Eigen::VectorXd gradient;
+    ExpectAdjointMatchesDefault(problem, theta, blocks, 1e-12, &cost, &gradient);
   }
 }
 
