@@ -65,7 +65,6 @@ DemonstrationFitProblem::DemonstrationFitProblem(const DemonstrationSet& demonst
       blocks_.push_back({BlockKind::kData, begin, std::min(options.points_per_block, N - begin)});
     }
   }
-  num_data_blocks_ = static_cast<int>(blocks_.size());
 
   const CollocationOptions& collocation = options.collocation;
   const auto* linear = dynamic_cast<const LinearField*>(field_.get());

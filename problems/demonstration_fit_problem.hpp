@@ -157,7 +157,6 @@ class DemonstrationFitProblem : public FitProblem {
   Eigen::MatrixXd x_dot_;  // d x N stacked velocities
   std::vector<Demonstration> demos_;
   std::vector<Block> blocks_;
-  int num_data_blocks_ = 0;
   Eigen::MatrixXd collocation_points_;  // d x n
   double collocation_scale_ = 0.0;      // c = N / n
   // The quadratic block's factor: L (m x m) for a linear field with
