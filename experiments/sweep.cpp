@@ -64,6 +64,8 @@ std::string PointPath(const std::string& dir, const std::string& key) {
   return (fs::path(dir) / "points" / (key + ".json")).string();
 }
 
+std::string ModelPath(const std::string& key) { return "models/" + key + ".json"; }
+
 // The keys that identify a point to a reader: shape, the grid axes, seed.
 std::string PointLabel(const Study& study, const StudyPoint& point) {
   const auto values = point.config.ToMap();
@@ -313,6 +315,9 @@ Study ParseStudy(const std::string& toml_text, const std::string& source) {
     if (key == "name" || key == "description") {
       if (!node.is_string()) throw InputError(where + ": expected a string");
       (key == "name" ? study.name : study.description) = node.as_string()->get();
+    } else if (key == "save_models") {
+      if (!node.is_boolean()) throw InputError(where + ": expected true or false");
+      study.save_models = node.as_boolean()->get();
     } else if (key == "shapes") {
       study.shapes = TomlArrayToTexts(where, node);
       has_shapes = true;
@@ -419,7 +424,8 @@ ShardSpec ShardSpec::Parse(const std::string& text) {
 
 // ---------------------------------------------------------------- points
 
-json RunPoint(const StudyPoint& point, const std::string& study_name) {
+json RunPoint(const StudyPoint& point, const std::string& study_name, const std::string& out_dir,
+             const std::string& model_path) {
   json result;
   result["format"] = kSweepPointFormat;
   result["key"] = point.key;
@@ -442,6 +448,12 @@ json RunPoint(const StudyPoint& point, const std::string& study_name) {
     }
     if (!outcome.summary.IsSolutionUsable()) {
       throw NumericalError("the solver failed: " + outcome.summary.BriefReport());
+    }
+    if (!model_path.empty()) {
+      fs::create_directories((fs::path(out_dir) / model_path).parent_path());
+      WriteFileAtomically((fs::path(out_dir) / model_path).string(),
+                          outcome.model.ToJson().dump(1) + "\n");
+      result["model_file"] = model_path;
     }
     const auto eval_start = Clock::now();
     const EvaluationReport report =
@@ -803,7 +815,8 @@ SweepReport RunSweep(const Study& study, const std::string& study_text,
       if (i >= pending.size()) return;
       const StudyPoint& point = *pending[i];
       try {
-        const json result = RunPoint(point, study.name);
+        const json result = RunPoint(point, study.name, options.out_dir,
+                                     study.save_models ? ModelPath(point.key) : "");
         WriteFileAtomically(PointPath(options.out_dir, point.key), result.dump(1) + "\n");
         std::lock_guard<std::mutex> lock(mutex);
         ++report.ran;
@@ -890,6 +903,13 @@ MergeReport MergeSweeps(const std::vector<std::string>& dirs, const std::string&
   for (auto& [key, stored] : by_key) {
     const std::string target = PointPath(out_dir, key);
     if (!ReadPointResult(target, key)) {
+      // The model first, so that a point file always has its model.
+      const std::string model_file = stored.document.value("model_file", "");
+      if (!model_file.empty()) {
+        const fs::path source = fs::path(stored.path).parent_path().parent_path() / model_file;
+        fs::create_directories((fs::path(out_dir) / model_file).parent_path());
+        WriteFileAtomically((fs::path(out_dir) / model_file).string(), ReadText(source.string()));
+      }
       WriteFileAtomically(target, stored.text);
       ++report.copied;
     }

@@ -8,6 +8,8 @@
 //   description = "..."               # optional
 //   shapes = ["synthetic", "Angle"]   # optional; default [shape]
 //   seeds = [1, 2, 3]                 # optional; default [seed]
+//   save_models = true                # optional (default false): keep each
+//                                     # point's fitted model, DIR/models/<key>.json
 //   solver = "ridge"                  # any other top-level key: a fixed
 //   ...                               # FitConfig key (as in `fit --config`)
 //   [grid]                            # optional; each value an array
@@ -38,6 +40,10 @@
 //   warm_start_summary, evaluation (evaluation.hpp ToJson: per demo, mean,
 //   velocity RMSE, ...), verdict ("certified" | "checked" | "violated" |
 //   "none" when the fit produced no certificate), certificate (or null).
+// With save_models, DIR/models/<key>.json is the model file `fit --out`
+// would write (also for a violated certificate), written atomically before
+// the point's result, whose model_file names it (relative to DIR); the
+// study figures (`diffeoflow figures`) draw reproductions from these.
 // Temporary files (<name>.tmp-<pid>) left by a killed run are never read.
 //
 // Sharding: `--shard I/N` (0 <= I < N) runs the points with index % N == I.
@@ -67,6 +73,7 @@ struct Study {
   std::string description;
   std::vector<std::string> shapes;
   std::vector<std::string> seeds;  // as text, checked by SetKey("seed")
+  bool save_models = false;
   FitConfig fixed;                 // defaults plus the fixed keys
   // Axis key and its values as text, in file order.
   std::vector<std::pair<std::string, std::vector<std::string>>> grid;
@@ -95,8 +102,10 @@ struct ShardSpec {
 
 // Fits, evaluates and describes one point as a result document. Never
 // throws on a failing fit or evaluation: the result has status "failed" and
-// the error message.
-nlohmann::json RunPoint(const StudyPoint& point, const std::string& study_name);
+// the error message. A non-empty model_path (relative to out_dir) receives
+// the fitted model, written atomically, when the solver's solution is usable.
+nlohmann::json RunPoint(const StudyPoint& point, const std::string& study_name,
+                        const std::string& out_dir = "", const std::string& model_path = "");
 
 // The result at path if it is a complete result document for expected_key
 // (parses, right format and key, has a status); empty otherwise.

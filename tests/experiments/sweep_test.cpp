@@ -19,6 +19,7 @@
 
 #include "experiments/provenance.hpp"
 #include "integrators/errors.hpp"
+#include "problems/model.hpp"
 
 namespace diffeoflow {
 namespace {
@@ -448,6 +449,34 @@ TEST_F(SweepTest, ShardsMergedEqualOneRunAndRerunsReproduceIt) {
   Sweep(kSmallStudy, Path("again"), 2);
   const Table again = ParseCsv(ReadFile(fs::path(Path("again")) / "table.csv"), "again");
   EXPECT_EQ(CompareTables(one, again), std::vector<std::string>{});
+}
+
+TEST_F(SweepTest, SavedModelsAreTheFittedModelsAndMergeCopiesThem) {
+  const std::string text = "save_models = true\n" + std::string(kSmallStudy);
+  Sweep(text, Path("shard0"), 1, ShardSpec{0, 2});
+  Sweep(text, Path("shard1"), 1, ShardSpec{1, 2});
+  MergeSweeps({Path("shard0"), Path("shard1")}, Path("merged"), {}, nullptr);
+  int models = 0;
+  for (const auto& file : PointFiles(Path("merged"))) {
+    const auto result = ReadPointResult(file.string(), file.stem().string());
+    ASSERT_TRUE(result.has_value()) << file;
+    const std::string model_file = (*result)["model_file"];
+    EXPECT_EQ(model_file, "models/" + file.stem().string() + ".json");
+    const Model model = Model::Load((fs::path(Path("merged")) / model_file).string());
+    // The saved model is the one that was evaluated: its provenance holds
+    // the point's config, and its field the configured size.
+    EXPECT_EQ(model.provenance["config"], (*result)["config"]);
+    EXPECT_EQ(model.field->NumParameters(),
+              2 * std::stoi((*result)["config"]["features"].get<std::string>()));
+    ++models;
+  }
+  EXPECT_EQ(models, 4);
+  // Without the key, no models.
+  Sweep(kSmallStudy, Path("plain"));
+  EXPECT_FALSE(fs::exists(fs::path(Path("plain")) / "models"));
+  for (const auto& file : PointFiles(Path("plain"))) {
+    EXPECT_FALSE(ReadPointResult(file.string(), file.stem().string())->contains("model_file"));
+  }
 }
 
 TEST_F(SweepTest, CommandLineSweepMergeAndCompare) {
