@@ -12,5 +12,6 @@ void AddEvalCommand(CLI::App& app);
 void AddCertifyCommand(CLI::App& app);
 void AddSweepCommand(CLI::App& app);
 void AddMergeCommand(CLI::App& app);
+void AddFiguresCommand(CLI::App& app);
 
 }  // namespace diffeoflow

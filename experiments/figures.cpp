@@ -956,4 +956,214 @@ void WriteRelativeTimeBarChart(const MethodComparison& seconds, const std::strin
   DrawBarChart(chart, format, path);
 }
 
+
+namespace {
+
+// ---------------------------------------------------------------------------
+// Cost against time.
+
+// "0.01", "5", "1e+04" read badly next to each other: decades outside
+// [1e-3, 1e3] are written as powers.
+std::string LogTickLabel(double value) {
+  const double exponent = std::log10(value);
+  if (value >= 1e-3 && value <= 1e3) return FormatNumber(value, 3);
+  const double rounded = std::round(exponent);
+  if (std::abs(exponent - rounded) < 1e-9) return "1e" + std::to_string(static_cast<int>(rounded));
+  return FormatNumber(value, 2);
+}
+
+// A log10 range [lo, hi] of whole decades enclosing the positive values.
+bool DecadeRange(const std::vector<double>& values, double* lo, double* hi) {
+  double min_value = std::numeric_limits<double>::infinity(), max_value = 0.0;
+  for (double v : values) {
+    if (std::isfinite(v) && v > 0.0) {
+      min_value = std::min(min_value, v);
+      max_value = std::max(max_value, v);
+    }
+  }
+  if (!std::isfinite(min_value)) return false;
+  *lo = std::floor(std::log10(min_value));
+  *hi = std::ceil(std::log10(max_value));
+  if (*hi <= *lo) *hi = *lo + 1;
+  return true;
+}
+
+// Decades, plus 2 and 5 between them when the range spans at most two.
+std::vector<double> DecadeTicks(double log_lo, double log_hi) {
+  if (log_hi - log_lo <= 2) return LogTicks(std::pow(10.0, log_lo), std::pow(10.0, log_hi));
+  std::vector<double> ticks;
+  const int stride = static_cast<int>(std::ceil((log_hi - log_lo) / 6.0));
+  for (double e = log_lo; e <= log_hi + 1e-9; e += stride) ticks.push_back(std::pow(10.0, e));
+  return ticks;
+}
+
+// The drawable entries of a trace: finite positive cost and finite time.
+struct TracePoints {
+  std::vector<double> seconds, cost;
+};
+
+TracePoints UsableEntries(const CostTrace& trace) {
+  TracePoints points;
+  for (Eigen::Index k = 0; k < trace.cost.size(); ++k) {
+    if (std::isfinite(trace.cost[k]) && trace.cost[k] > 0.0 && std::isfinite(trace.seconds[k])) {
+      points.seconds.push_back(trace.seconds[k]);
+      points.cost.push_back(trace.cost[k]);
+    }
+  }
+  return points;
+}
+
+void DrawCostPanel(cairo_t* cr, const CostVersusTime& figure, size_t s, double px, double py) {
+  const double w = figure.panel_width, h = figure.panel_height;
+  Frame frame;
+  frame.left = px + 64;
+  frame.top = py + 30;
+  frame.width = w - 64 - 16;
+  frame.height = h - 30 - 48;
+  cairo_set_source_rgb(cr, 0.1, 0.1, 0.1);
+  DrawText(cr, figure.shapes[s], frame.left + frame.width / 2, py + 20, 13, Align::kCentre, true);
+
+  std::vector<TracePoints> traces;
+  std::vector<double> all_seconds, all_cost;
+  for (const CostTrace& trace : figure.traces[s]) {
+    traces.push_back(UsableEntries(trace));
+    all_seconds.insert(all_seconds.end(), traces.back().seconds.begin(), traces.back().seconds.end());
+    all_cost.insert(all_cost.end(), traces.back().cost.begin(), traces.back().cost.end());
+  }
+  double t_lo = 0, t_hi = 0, c_lo = 0, c_hi = 0;
+  const bool has_cost = DecadeRange(all_cost, &c_lo, &c_hi);
+  if (!DecadeRange(all_seconds, &t_lo, &t_hi)) t_lo = -3, t_hi = 0;  // only times <= 0
+  cairo_set_line_width(cr, 1.0);
+  cairo_set_source_rgb(cr, 0.2, 0.2, 0.2);
+  cairo_rectangle(cr, frame.left, frame.top, frame.width, frame.height);
+  cairo_stroke(cr);
+  if (!has_cost) {
+    cairo_set_source_rgb(cr, 0.6, 0.6, 0.6);
+    DrawText(cr, "no solver log", frame.left + frame.width / 2, frame.top + frame.height / 2, 11,
+             Align::kCentre, false, true);
+    return;
+  }
+  // A margin of 4% beyond the outer decades, so a value on a decade (a
+  // cost of 1e-4) is not drawn on the frame.
+  frame.x_lo = t_lo - 0.04 * (t_hi - t_lo);
+  frame.x_hi = t_hi + 0.04 * (t_hi - t_lo);
+  frame.y_lo = c_lo - 0.04 * (c_hi - c_lo);
+  frame.y_hi = c_hi + 0.04 * (c_hi - c_lo);
+  auto x_of = [&](double t) { return t > 0.0 ? frame.X(std::log10(t)) : frame.left; };
+  auto y_of = [&](double c) { return frame.Y(std::log10(c)); };
+
+  cairo_set_line_width(cr, 0.8);
+  for (double t : DecadeTicks(t_lo, t_hi)) {
+    cairo_set_source_rgb(cr, 0.88, 0.88, 0.88);
+    cairo_move_to(cr, x_of(t), frame.top);
+    cairo_line_to(cr, x_of(t), frame.top + frame.height);
+    cairo_stroke(cr);
+    cairo_set_source_rgb(cr, 0.2, 0.2, 0.2);
+    DrawText(cr, LogTickLabel(t), x_of(t), frame.top + frame.height + 16, 10, Align::kCentre);
+  }
+  for (double c : DecadeTicks(c_lo, c_hi)) {
+    cairo_set_source_rgb(cr, 0.88, 0.88, 0.88);
+    cairo_move_to(cr, frame.left, y_of(c));
+    cairo_line_to(cr, frame.left + frame.width, y_of(c));
+    cairo_stroke(cr);
+    cairo_set_source_rgb(cr, 0.2, 0.2, 0.2);
+    DrawText(cr, LogTickLabel(c), frame.left - 6, y_of(c), 10, Align::kRight, false, true);
+  }
+  cairo_set_source_rgb(cr, 0.2, 0.2, 0.2);
+  DrawText(cr, "solver wall time (s, log scale)", frame.left + frame.width / 2, frame.top + frame.height + 34,
+           11, Align::kCentre);
+  DrawText(cr, "cost C (log scale)", px + 14, frame.top + frame.height / 2, 11, Align::kCentre, false, true,
+           -M_PI / 2);
+
+  cairo_save(cr);
+  cairo_rectangle(cr, frame.left - 6, frame.top - 6, frame.width + 12, frame.height + 12);
+  cairo_clip(cr);
+  // Lines, then warm-start circles, then final costs: a ridge result and the
+  // LM fit it warm-started often share a point, and neither may hide the
+  // other's final cost.
+  for (size_t m = 0; m < traces.size(); ++m) {
+    const TracePoints& p = traces[m];
+    if (p.cost.empty()) continue;
+    cairo_set_line_cap(cr, CAIRO_LINE_CAP_ROUND);
+    cairo_set_line_width(cr, 1.8);
+    SetColour(cr, MethodColour(m));
+    cairo_move_to(cr, x_of(p.seconds[0]), y_of(p.cost[0]));
+    for (size_t k = 1; k < p.cost.size(); ++k) cairo_line_to(cr, x_of(p.seconds[k]), y_of(p.cost[k]));
+    cairo_stroke(cr);
+  }
+  for (size_t m = 0; m < traces.size(); ++m) {
+    const TracePoints& p = traces[m];
+    if (figure.traces[s][m].warm_started && p.cost.size() > 1) {
+      Disc(cr, x_of(p.seconds[0]), y_of(p.cost[0]), 4.0, Hex(0xffffff), MethodColour(m), 1.6);
+    }
+  }
+  for (size_t m = 0; m < traces.size(); ++m) {
+    const TracePoints& p = traces[m];
+    if (p.cost.empty()) continue;
+    Disc(cr, x_of(p.seconds.back()), y_of(p.cost.back()), 4.0, MethodColour(m), Hex(0xffffff), 1.0);
+  }
+  cairo_restore(cr);
+}
+
+}  // namespace
+
+void WriteCostVersusTimeFigure(const CostVersusTime& figure, const std::string& path) {
+  const FigureFormat format = FigureFormatFromPath(path);
+  if (figure.shapes.empty() || figure.methods.empty()) throw InputError(path + ": no shapes or no methods to plot");
+  if (figure.traces.size() != figure.shapes.size()) {
+    throw InputError(path + ": " + std::to_string(figure.traces.size()) + " panels of traces for " +
+                     std::to_string(figure.shapes.size()) + " shapes");
+  }
+  for (size_t s = 0; s < figure.traces.size(); ++s) {
+    if (figure.traces[s].size() != figure.methods.size()) {
+      throw InputError(path + ": the panel of " + figure.shapes[s] + " has " +
+                       std::to_string(figure.traces[s].size()) + " traces for " +
+                       std::to_string(figure.methods.size()) + " methods");
+    }
+    for (const CostTrace& trace : figure.traces[s]) {
+      if (trace.seconds.size() != trace.cost.size()) {
+        throw InputError(path + ": a trace of " + figure.shapes[s] + " has " +
+                         std::to_string(trace.seconds.size()) + " times for " +
+                         std::to_string(trace.cost.size()) + " costs");
+      }
+    }
+  }
+  if (figure.columns < 1) throw InputError(path + ": columns must be at least 1");
+  if (figure.panel_width < 160 || figure.panel_height < 140 || figure.panel_width > 4000 ||
+      figure.panel_height > 4000) {
+    throw InputError(path + ": panels must be between 160 x 140 and 4000 x 4000");
+  }
+  const size_t columns = std::min<size_t>(figure.columns, figure.shapes.size());
+  const size_t rows = (figure.shapes.size() + columns - 1) / columns;
+  const double header = 70;
+  Canvas canvas(format, path, static_cast<int>(columns * figure.panel_width),
+                static_cast<int>(header + rows * figure.panel_height));
+  cairo_t* cr = canvas.cr();
+  cairo_set_source_rgb(cr, 0.1, 0.1, 0.1);
+  DrawText(cr, figure.title.empty() ? "Solver cost against wall time" : figure.title, 16, 26, 16, Align::kLeft,
+           true);
+  double x = 16;
+  for (size_t m = 0; m < figure.methods.size(); ++m) {
+    x = LegendLine(cr, x, 52, figure.methods[m], MethodColour(m), 1.0, 1.8);
+  }
+  const Colour ink = Hex(0x333333);
+  x = LegendEntry(cr, x, 52, "final cost", [&](double sx, double sy) {
+    Disc(cr, sx + 13, sy, 4.0, ink, Hex(0xffffff), 1.0);
+  });
+  bool any_warm_start = false;
+  for (const auto& panel : figure.traces) {
+    for (const CostTrace& trace : panel) any_warm_start = any_warm_start || trace.warm_started;
+  }
+  if (any_warm_start) {
+    LegendEntry(cr, x, 52, "after the warm start", [&](double sx, double sy) {
+      Disc(cr, sx + 13, sy, 4.0, Hex(0xffffff), ink, 1.6);
+    });
+  }
+  for (size_t s = 0; s < figure.shapes.size(); ++s) {
+    DrawCostPanel(cr, figure, s, static_cast<double>((s % columns) * figure.panel_width),
+                  header + static_cast<double>((s / columns) * figure.panel_height));
+  }
+  canvas.Save();
+}
+
 }  // namespace diffeoflow

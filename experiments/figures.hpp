@@ -34,7 +34,17 @@
 //   - MethodComparison: values(s, m) for shape s and method m (NaN = no
 //     value), drawn as grouped bars; the time chart divides each shape's row
 //     by its smallest value (time relative to the fastest method, >= 1, log
-//     scale) and adds a "geometric mean" group.
+//     scale) and adds a "geometric mean" group;
+//   - CostVersusTime: panels[s] for shape s, one trace per method of the
+//     solver's cost C against wall time (both axes log10; a trace of one
+//     entry is a marker). Each trace ends in a disc at its final cost; a
+//     trace whose first entry is marked `warm_started` begins with a hollow
+//     circle (the point the warm start handed over). Entries with a
+//     non-finite or non-positive cost are left out; times <= 0 (a solver's
+//     iteration 0) are drawn on the left edge of the time axis. Panels are
+//     laid out `columns` to a row: the figure is
+//       columns' * panel_width  x  70 + rows * panel_height
+//     (columns' = min(columns, panels), rows = ceil(panels / columns')).
 #include <Eigen/Core>
 #include <string>
 #include <vector>
@@ -103,5 +113,25 @@ void WriteRmseBarChart(const MethodComparison& rmse, const std::string& path);
 // values = fit seconds; bars of values(s, m) / min_m values(s, m) on a log
 // axis, plus a last group with the geometric mean over shapes.
 void WriteRelativeTimeBarChart(const MethodComparison& seconds, const std::string& path);
+
+struct CostTrace {
+  Eigen::VectorXd seconds;    // wall time of each log entry
+  Eigen::VectorXd cost;       // C at that entry; the same length
+  bool warm_started = false;  // the first entry is the warm start's result
+};
+
+struct CostVersusTime {
+  std::string title;
+  std::vector<std::string> shapes;    // panels
+  std::vector<std::string> methods;   // traces within a panel (legend, colour)
+  std::vector<std::vector<CostTrace>> traces;  // [shape][method]; empty = none
+  int columns = 3;                    // panels per row
+  int panel_width = 380;              // points or pixels
+  int panel_height = 300;
+};
+
+// Throws InputError for a bad path, inconsistent sizes, or panels smaller
+// than 160 x 140.
+void WriteCostVersusTimeFigure(const CostVersusTime& figure, const std::string& path);
 
 }  // namespace diffeoflow

@@ -144,6 +144,14 @@ const std::map<std::string, KeyHandler>& Handlers() {
         [](const C& c) { return FormatReal(c.collocation.barrier_weight); }}},
       {"det_floor", {[](C& c, S k, S v) { c.collocation.det_floor = ParseReal(k, v, 0.0, true); },
                      [](const C& c) { return FormatReal(c.collocation.det_floor); }}},
+      {"barrier_rounds",
+       {[](C& c, S k, S v) { c.barrier_rounds = static_cast<int>(ParseInteger(k, v, 0)); },
+        [](const C& c) { return std::to_string(c.barrier_rounds); }}},
+      {"barrier_check_points",
+       {[](C& c, S k, S v) { c.barrier_check_points = static_cast<int>(ParseInteger(k, v, 2)); },
+        [](const C& c) { return std::to_string(c.barrier_check_points); }}},
+      {"barrier_layout", {[](C& c, S k, S v) { c.barrier_layout = ParseBool(k, v); },
+                          [](const C& c) { return std::string(c.barrier_layout ? "true" : "false"); }}},
       {"steps_rule", {[](C& c, S k, S v) { c.steps_rule = ParseChoice(k, v, {"fixed", "bound"}); },
                       [](const C& c) { return c.steps_rule; }}},
       {"max_steps", {[](C& c, S k, S v) { c.max_steps = static_cast<int>(ParseInteger(k, v, 1)); },
@@ -240,6 +248,10 @@ void FitConfig::Validate() const {
   if (steps_rule == "bound" && solver == "ridge") {
     throw InputError("steps_rule = bound refits the field, which the ridge closed form (one "
                      "Euler step) cannot do: use solver = lm or adam");
+  }
+  if (collocation.HasBarrier() && !barrier_layout && barrier_rounds == 0 && solver != "ridge") {
+    throw InputError("barrier_layout = false with barrier_rounds = 0 gives the barrier no "
+                     "points: set barrier_rounds > 0, barrier_layout = true or barrier_weight = 0");
   }
   if (learn_a && loss == "trajectory") {
     throw InputError("learn_a is not supported with loss = trajectory");

@@ -62,6 +62,17 @@ struct FitConfig {
     defaults.det_floor = 0.01;
     return defaults;
   }();
+  // Barrier refinement: the barrier sees only its points, and the map can
+  // fold between them. After the fit, each of up to barrier_rounds rounds
+  // evaluates det J on a barrier_check_points^d grid of the collocation box,
+  // adds the check points below det_floor to the barrier's points and refits
+  // from the result; it stops when no check point is below the floor.
+  // barrier_layout = false keeps the barrier off the layout's points, so the
+  // first fit is unconstrained and the barrier acts only where it was found
+  // needed.
+  int barrier_rounds = 3;
+  int barrier_check_points = 81;
+  bool barrier_layout = true;
   // fixed: K = steps. bound: after the fit, the smallest K <= max_steps whose
   // analytic step bound certifies the map (euler, rk4), refitting from the
   // result while it grows.

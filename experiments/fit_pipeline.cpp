@@ -1,17 +1,22 @@
 #include "experiments/fit_pipeline.hpp"
 
 #include <Eigen/Cholesky>
+#include <Eigen/LU>
+#include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
+#include <tuple>
+#include <vector>
 
 #include "experiments/provenance.hpp"
 #include "integrators/errors.hpp"
+#include "problems/collocation.hpp"
 #include "problems/demonstration_fit_problem.hpp"
 #include "problems/igk_field.hpp"
 #include "problems/mlp_field.hpp"
 #include "problems/rff_field.hpp"
 #include "problems/shape_catalog.hpp"
-#include "problems/collocation.hpp"
 #include "solvers/ridge_solver.hpp"
 #include "solvers/solver.hpp"
 
@@ -64,7 +69,7 @@ SolverSummary RidgeSolve(const FitConfig& config, const DemonstrationSet& demos,
 // Runs the configured solver from the model's current parameters (the ridge
 // closed form ignores them).
 SolverSummary SolveFromCurrent(const FitConfig& config, const DemonstrationSet& demos,
-                               Model* model) {
+                               const Eigen::MatrixXd& extra_barrier_points, Model* model) {
   if (config.solver == "ridge") {
     return RidgeSolve(config, demos, AsLinear(model->field.get()), &model->latent);
   }
@@ -87,6 +92,8 @@ SolverSummary SolveFromCurrent(const FitConfig& config, const DemonstrationSet& 
   problem_options.tikhonov = config.tikhonov;
   problem_options.collocation = config.collocation;
   problem_options.collocation.seed = config.seed;
+  problem_options.barrier_on_layout = config.barrier_layout;
+  problem_options.extra_barrier_points = extra_barrier_points;
   const DemonstrationFitProblem problem(demos, *model->field, *flow, model->latent,
                                         problem_options);
   Eigen::VectorXd theta = problem.InitialParameters();
@@ -129,13 +136,64 @@ void ApplyStepsRule(const FitConfig& config, const DemonstrationSet& demos, FitO
       break;
     }
     model.flow.steps = *smallest;
-    outcome->summary = SolveFromCurrent(config, demos, &model);
+    outcome->summary = SolveFromCurrent(config, demos, outcome->barrier_points_added, &model);
     if (!outcome->summary.IsSolutionUsable()) break;
   }
   outcome->steps_rule_log = log;
 }
 
 }  // namespace
+
+// The barrier only sees its points; a map pushed above det_floor there can
+// still fold between them. Each round checks det J on a finer grid of the
+// same box (its 81 x 81 default contains the certificate's 41 x 41 grid),
+// adds the check points below the floor, lowest first and at most
+// kMaxPointsPerRound, and refits from the current parameters.
+void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOutcome* outcome) {
+  constexpr int kMaxPointsPerRound = 256;
+  Model& model = outcome->model;
+  const int d = demos.Dim();
+  CollocationOptions check = config.collocation;
+  check.layout = "grid";
+  check.points_per_dim = config.barrier_check_points;
+  const Eigen::MatrixXd points = CollocationPoints(d, check);
+  const std::unique_ptr<Flow> flow = MakeFlow(model.flow, config.threads);
+  nlohmann::json log = nlohmann::json::array();
+  Eigen::MatrixXd& added = outcome->barrier_points_added;
+  for (int round = 1;; ++round) {
+    FlowOutputs out;
+    flow->Evaluate(*model.field, points, FlowRequest{}, &out);
+    std::vector<std::pair<double, int>> below;
+    double min_det = std::numeric_limits<double>::infinity();
+    for (int k = 0; k < points.cols(); ++k) {
+      const double det = Eigen::Map<const Eigen::MatrixXd>(out.J.col(k).data(), d, d).determinant();
+      min_det = std::min(min_det, det);
+      if (!(det >= config.collocation.det_floor)) below.push_back({det, k});  // NaN counts
+    }
+    nlohmann::json entry = {{"round", round},
+                            {"check_points", points.cols()},
+                            {"below_floor", below.size()},
+                            {"min_det_J", min_det}};
+    if (below.empty() || round > config.barrier_rounds) {
+      log.push_back(entry);
+      break;
+    }
+    std::sort(below.begin(), below.end(), [](const auto& a, const auto& b) {
+      return std::tie(a.first, a.second) < std::tie(b.first, b.second);
+    });
+    below.resize(std::min<size_t>(below.size(), kMaxPointsPerRound));
+    const Eigen::Index old_count = added.cols();
+    added.conservativeResize(d, old_count + static_cast<Eigen::Index>(below.size()));
+    for (size_t i = 0; i < below.size(); ++i) added.col(old_count + i) = points.col(below[i].second);
+    entry["added"] = below.size();
+    outcome->summary = SolveFromCurrent(config, demos, added, &model);
+    entry["final_cost"] = outcome->summary.final_cost;
+    entry["solver_seconds"] = outcome->summary.wall_time_seconds;
+    log.push_back(entry);
+    if (!outcome->summary.IsSolutionUsable()) break;
+  }
+  outcome->barrier_refinement_log = log;
+}
 
 std::unique_ptr<VectorField> MakeField(const FitConfig& config, const DemonstrationSet& demos) {
   const int d = demos.Dim();
@@ -195,7 +253,11 @@ FitOutcome RunFit(const FitConfig& config) {
     }
     model.field->SetParameters(start_model.field->Parameters());
   }
-  outcome.summary = SolveFromCurrent(config, demos, &model);
+  outcome.summary = SolveFromCurrent(config, demos, outcome.barrier_points_added, &model);
+  if (config.solver != "ridge" && config.collocation.HasBarrier() && config.barrier_rounds > 0 &&
+      outcome.summary.IsSolutionUsable()) {
+    RefineBarrier(config, demos, &outcome);
+  }
   if (config.steps_rule == "bound") ApplyStepsRule(config, demos, &outcome);
   outcome.total_seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
@@ -209,6 +271,9 @@ FitOutcome RunFit(const FitConfig& config) {
       {"fit_seconds", outcome.total_seconds},
   };
   if (outcome.warm_start) model.provenance["warm_start_summary"] = *outcome.warm_start;
+  if (!outcome.barrier_refinement_log.is_null()) {
+    model.provenance["barrier_refinement"] = outcome.barrier_refinement_log;
+  }
   if (config.steps_rule == "bound") {
     model.provenance["steps_rule"] = {{"message", outcome.steps_rule_message},
                                       {"log", outcome.steps_rule_log}};

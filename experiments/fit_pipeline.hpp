@@ -13,10 +13,14 @@
 //   4. the solver on the configured loss (DemonstrationFitProblem) with the
 //      off-data regularisation, unless the solver is ridge itself (whose
 //      normal equations take the smoothness term but not the barrier);
-//   5. steps_rule = bound: K raised to the smallest certified by the step
+//   5. barrier refinement (barrier_rounds > 0, lm and adam with a barrier):
+//      det J on a finer check grid, the points below det_floor join the
+//      barrier, refit; up to barrier_rounds times;
+//   6. steps_rule = bound: K raised to the smallest certified by the step
 //      bound, refitting (up to 3 times);
-//   6. certify = true: the certificate of the model (CertifyModel), also
+//   7. certify = true: the certificate of the model (CertifyModel), also
 //      stored in the model's provenance.
+#include <Eigen/Core>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
@@ -42,9 +46,18 @@ struct FitOutcome {
   // certified K per round.
   std::string steps_rule_message;
   nlohmann::json steps_rule_log;
+  // Barrier refinement (barrier_rounds): the points it added to the
+  // barrier (d x n), and per round the check grid's points below det_floor,
+  // its min det J, and the refit.
+  Eigen::MatrixXd barrier_points_added;
+  nlohmann::json barrier_refinement_log;
 };
 
 std::unique_ptr<VectorField> MakeField(const FitConfig& config, const DemonstrationSet& demos);
+
+// Barrier refinement (step 5) on outcome->model, fitted to demos: adds to
+// outcome->barrier_points_added, refits, fills barrier_refinement_log.
+void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOutcome* outcome);
 
 // Throws InputError for bad configs or data. A solver that fails is not an
 // exception: its summary says so (termination type and message).

@@ -24,6 +24,7 @@ int main(int argc, char** argv) {
   diffeoflow::AddCertifyCommand(app);
   diffeoflow::AddSweepCommand(app);
   diffeoflow::AddMergeCommand(app);
+  diffeoflow::AddFiguresCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& error) {

@@ -101,9 +101,19 @@ DemonstrationFitProblem::DemonstrationFitProblem(const DemonstrationSet& demonst
     }
   }
   if (collocation.HasBarrier()) {
-    for (int begin = 0; begin < n_collocation; begin += options.points_per_block) {
+    const Eigen::MatrixXd& extra = options.extra_barrier_points;
+    if (extra.cols() > 0 && extra.rows() != field.Dim()) {
+      throw InputError("extra barrier points have " + std::to_string(extra.rows()) +
+                       " rows; the state dimension is " + std::to_string(field.Dim()));
+    }
+    const int n_layout = options.barrier_on_layout ? n_collocation : 0;
+    barrier_points_.resize(field.Dim(), n_layout + extra.cols());
+    barrier_points_.leftCols(n_layout) = collocation_points_.leftCols(n_layout);
+    barrier_points_.rightCols(extra.cols()) = extra;
+    const int n_barrier = static_cast<int>(barrier_points_.cols());
+    for (int begin = 0; begin < n_barrier; begin += options.points_per_block) {
       blocks_.push_back({BlockKind::kBarrier, begin,
-                         std::min(options.points_per_block, n_collocation - begin)});
+                         std::min(options.points_per_block, n_barrier - begin)});
     }
   }
 }
@@ -229,7 +239,7 @@ void DemonstrationFitProblem::EvaluateBarrier(const PointRange& range, const Vec
   const int P_field = field.NumParameters();
   const double scale = std::sqrt(options_.collocation.barrier_weight * collocation_scale_);
   const double floor = options_.collocation.det_floor;
-  const auto points = collocation_points_.middleCols(range.begin, range.count);
+  const auto points = barrier_points_.middleCols(range.begin, range.count);
   FlowRequest request;
   request.jacobian = true;
   FlowOutputs out;
@@ -405,7 +415,7 @@ bool DemonstrationFitProblem::VelocityCostAndGradientAdjoint(const std::vector<i
       column += block.count;
     } else if (block.kind == BlockKind::kBarrier) {
       points.middleCols(barrier_column, block.count) =
-          collocation_points_.middleCols(block.begin, block.count);
+          barrier_points_.middleCols(block.begin, block.count);
       barrier_column += block.count;
     }
   }

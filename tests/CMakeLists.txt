@@ -23,7 +23,8 @@ foreach(source ${DIFFEOFLOW_TEST_SOURCES})
   endif()
   # The figure tests parse SVG with libxml2 and decode PNG with libpng,
   # independently of the cairo writer.
-  if(name STREQUAL "figures_test" OR name STREQUAL "eval_command_test")
+  if(name STREQUAL "figures_test" OR name STREQUAL "eval_command_test" OR
+     name STREQUAL "study_figures_test")
     find_package(LibXml2 REQUIRED)
     find_package(PNG REQUIRED)
     target_link_libraries(${name} PRIVATE LibXml2::LibXml2 PNG::PNG)

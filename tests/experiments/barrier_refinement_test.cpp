@@ -1,0 +1,101 @@
+// Barrier refinement (RefineBarrier): a fit whose barrier has no points of
+// its own (barrier_layout = false) keeps the fold of tests/support/
+// folding_case.hpp; refinement finds the fold on its check grid, puts the
+// barrier there, and the refitted map no longer folds.
+#include <gtest/gtest.h>
+
+#include <Eigen/Core>
+#include <memory>
+
+#include "experiments/fit_config.hpp"
+#include "experiments/fit_pipeline.hpp"
+#include "integrators/errors.hpp"
+#include "tests/support/folding_case.hpp"
+
+namespace diffeoflow {
+namespace {
+
+using testing::FoldedModelData;
+using testing::FoldingCase;
+using testing::kDim;
+using testing::MinDetJ;
+
+FitConfig RefinementConfig() {
+  FitConfig config;
+  config.solver = "lm";
+  config.iterations = 100;
+  config.threads = 1;
+  config.tikhonov = 0.0;  // which alone would shrink the folding weight
+  config.barrier_layout = false;
+  config.barrier_check_points = 31;
+  config.collocation.barrier_weight = 10.0;
+  config.collocation.det_floor = 0.1;
+  return config;
+}
+
+FitOutcome FoldedOutcome(const FoldingCase& c) {
+  FitOutcome outcome;
+  outcome.model.field = std::make_unique<IgkField>(c.field);
+  outcome.model.flow.integrator = "euler";
+  outcome.model.flow.steps = 1;
+  outcome.model.flow.horizon = 1.0;
+  outcome.model.latent = LatentDynamics(kDim);
+  outcome.model.goal = Eigen::VectorXd::Zero(kDim);
+  outcome.demonstrations = FoldedModelData(c);
+  return outcome;
+}
+
+TEST(BarrierRefinementTest, FindsTheFoldOnItsCheckGridAndRemovesIt) {
+  FoldingCase c;
+  c.field.SetParameters(c.FoldingParameters());
+  ASSERT_LT(MinDetJ(c.field, c.flow, 1.5, 31), 0.0) << "the case must fold on the 3x box";
+  FitOutcome outcome = FoldedOutcome(c);
+  const FitConfig config = RefinementConfig();
+  RefineBarrier(config, outcome.demonstrations, &outcome);
+
+  const nlohmann::json& log = outcome.barrier_refinement_log;
+  ASSERT_TRUE(log.is_array());
+  ASSERT_GE(log.size(), 2u) << log.dump();
+  // Round 1 sees the fold (det J = -4.1 at the worst grid point) and adds
+  // every check point below the floor.
+  EXPECT_LT(log[0]["min_det_J"].get<double>(), 0.0);
+  EXPECT_GT(log[0]["below_floor"].get<int>(), 0);
+  EXPECT_EQ(log[0]["added"], log[0]["below_floor"]);
+  // The last entry is a check without a refit; on a clean check grid it
+  // found no point below the floor (or the rounds ran out).
+  const nlohmann::json& last = log.back();
+  EXPECT_FALSE(last.contains("added"));
+  EXPECT_LE(static_cast<int>(log.size()), config.barrier_rounds + 1);
+  EXPECT_EQ(outcome.barrier_points_added.rows(), kDim);
+  int added = 0;
+  for (const auto& entry : log) added += entry.value("added", 0);
+  EXPECT_EQ(outcome.barrier_points_added.cols(), added);
+
+  // The refitted map is unfolded on a grid twice as fine as the check grid,
+  // so between the barrier's points too.
+  const double min_det = MinDetJ(*outcome.model.field, c.flow, 1.5, 61);
+  EXPECT_GT(min_det, 0.0) << log.dump();
+  EXPECT_TRUE(outcome.summary.IsSolutionUsable()) << outcome.summary.BriefReport();
+}
+
+TEST(BarrierRefinementTest, ACleanMapIsLeftAlone) {
+  FoldingCase c;  // W = 0: the identity map, det J = 1 everywhere
+  FitOutcome outcome = FoldedOutcome(c);
+  const Eigen::VectorXd before = outcome.model.field->Parameters();
+  RefineBarrier(RefinementConfig(), outcome.demonstrations, &outcome);
+  ASSERT_EQ(outcome.barrier_refinement_log.size(), 1u);
+  EXPECT_EQ(outcome.barrier_refinement_log[0]["below_floor"], 0);
+  EXPECT_EQ(outcome.barrier_points_added.cols(), 0);
+  EXPECT_EQ(outcome.model.field->Parameters(), before);  // no refit
+}
+
+TEST(BarrierRefinementTest, ABarrierWithoutPointsIsAConfigError) {
+  FitConfig config = RefinementConfig();
+  config.barrier_rounds = 0;
+  EXPECT_THROW(config.Validate(), InputError);
+  config.barrier_layout = true;
+  EXPECT_NO_THROW(config.Validate());
+}
+
+}  // namespace
+}  // namespace diffeoflow
