@@ -14,10 +14,41 @@
 // analytic (VectorField::Evaluate with D2V and ParameterJacobian, once per
 // point per call), never CVODES's difference quotients.
 // Without a requested Jacobian the state is gamma alone and s_p = g_p
-// (the J terms drop out); without sensitivities no CVodeSensInit is made.
+// (the J terms drop out).
+//
+// Sensitivity methods. kAugmented (default): no CVodeSensInit; each point's
+// sensitivities are appended to its state,
+//   y_i = [gamma; vec(Jt); s_0; s_1; ...; s_{P-1}]   ((1 + P) (d + d*d) numbers),
+// and one right-hand side computes everything (one field evaluation with D2V
+// and one ParameterJacobian per point per call). Every CVODES vector
+// operation is then one pass over one contiguous vector. With
+// sensitivity_error_control off, the error weights of the s_p entries are 0
+// and the norms read only gamma and J (see the option for why that holds the
+// accuracy); on, all entries are weighted (sensitivity tolerances for s_p).
+// kStaggered / kSimultaneous: CVODES's own forward sensitivity module
+// (CVodeSensInit, P N_Vectors of the state's size, an all-at-once
+// sensitivity RHS); each vector operation then runs over P short vectors:
+// ~9x slower at P = 1800 on 64 and 128 points (see the benchmark).
+//
+// Cost (d = 2, with J, RFF m = 900, P = 1800). One RHS call per point: the
+// field with D2V and ParameterJacobian (features twice, ~0.1 MFlop, and the
+// dense d x P, d*d x P parameter Jacobians written), then per parameter
+// g' = DV g + dV_p (8 flops), M = D2V . g + dDV_p (16), G' = M Jt + DV G (32):
+// ~56 flops x 1800 = 0.1 MFlop; ~0.2 MFlop in all, reading s and the
+// parameter Jacobians (86 kB each) and writing s' (86 kB). Per step CVODES adds ~25 passes (Nordsieck predictor q(q+1)/2,
+// corrector, update q+1) over the point's 10806 numbers. Measured, 1645
+// points, rtol 1e-6: 54938 steps (33 per point), 83353 RHS calls, ~17 GFlop
+// of RHS; ~6 CPU-s in all (about 1/3 RHS, 1/2 vector operations).
+//
+// Vector operations. The serial N_Vector operations CVODES uses per step
+// (linear sums, scalings, the fused linear combination and scale-add) are
+// replaced by compiled loops in this file (AVX2/AVX-512 clones, no FMA, so
+// bit-identical on every machine): Debian's SUNDIALS 6.4 is built without
+// optimisation and its N_VLinearSum ran at ~2.5 GB/s.
 //
 // Stacking. Points are integrated in fixed blocks of about points_per_block
-// points, one CVODES state vector per block:
+// points (sensitivity_points_per_block for kAugmented with sensitivities),
+// one CVODES state vector per block:
 //   y = [y_{i0}; y_{i0+1}; ...],  s_p = [s_p,{i0}; s_p,{i0+1}; ...]
 // so that each N_Vector operation (there are P of them per sensitivity
 // operation) does real work. The points of a block share step sizes and
@@ -26,10 +57,10 @@
 // the tolerance as if integrated alone (only with more steps than it alone
 // would need); ErrorNorm::kBlockRms is CVODES's plain WRMS over the whole
 // block, which lets one hard point's error be diluted by the easy ones
-// (by up to sqrt(block size)). Block boundaries depend only on N and
-// points_per_block, never on num_threads, so results are bit-identical for
-// any thread count. Results do depend (to within the tolerance) on
-// points_per_block, because step sizes are shared.
+// (by up to sqrt(block size)). Block boundaries depend only on N and the
+// block size, never on num_threads, so results are bit-identical for
+// any thread count. Results do depend (to within the tolerance) on the
+// block size, because step sizes are shared.
 //
 // Output layout: FlowOutputs (integrators/flow.hpp).
 //
@@ -49,9 +80,11 @@ enum class CvodesSensitivityMethod {
   kStaggered,     // CV_STAGGERED: state corrector converges first, then all
                   // sensitivities together (one fixed-point solver for Ns).
   kSimultaneous,  // CV_SIMULTANEOUS: state and sensitivities in one iteration.
+  kAugmented,     // no CVodeSensInit: the sensitivities are appended to the
+                  // state (one N_Vector, see "Augmented state" above).
 };
 std::string ToString(CvodesSensitivityMethod method);
-// Accepts "staggered", "simultaneous"; throws InputError otherwise.
+// Accepts "staggered", "simultaneous", "augmented"; throws InputError otherwise.
 CvodesSensitivityMethod CvodesSensitivityMethodFromString(const std::string& name);
 
 enum class CvodesErrorNorm {
@@ -70,21 +103,34 @@ struct CvodesFlowOptions {
   double sensitivity_atol = -1.0;  // < 0: same as atol
   // Include the parameter sensitivities in the local error test
   // (CVodeSetSensErrCon). Off (default), the step sizes are chosen for gamma
-  // and J only and the sensitivities ride along; their corrector still
-  // converges to the tolerances above, and J, which obeys the same kind of
-  // linear equation, is under error control. Measured (RFF m = 900, 64
-  // points, rtol 1e-6): on doubles the steps (123 vs 61) and the time; at
-  // rtol 1e-10 both settings agree to < 1e3 rtol (tests).
+  // and J only and the sensitivities ride along. kStaggered: their corrector
+  // still converges to the tolerances above. kAugmented: the fixed-point
+  // corrector's convergence test also reads gamma and J only; the s_p
+  // equations are linear with the same operator DV as J's (plus forcing
+  // from gamma and g), so their iteration error contracts at the same rate
+  // as J's, which is tested. Measured (RFF m = 900, 64 points, rtol 1e-6):
+  // on doubles the steps (123 vs 61) and the time; at rtol 1e-10 both
+  // settings agree to < 1e3 rtol and match central differences (tests).
   bool sensitivity_error_control = false;
-  CvodesSensitivityMethod sensitivity_method = CvodesSensitivityMethod::kStaggered;
+  CvodesSensitivityMethod sensitivity_method = CvodesSensitivityMethod::kAugmented;
   CvodesErrorNorm error_norm = CvodesErrorNorm::kPointMax;
   long max_steps = 20000;      // CVodeSetMaxNumSteps, per block
   int max_order = 12;          // CVodeSetMaxOrd (Adams: 1..12)
   // Stacking; blocks have floor or ceil of N / ceil(N / this) points. With
-  // sensitivities the cost is CVODES's ~50 vector passes per step over
-  // P * block * (d + d^2) numbers, whatever the block; small blocks waste
-  // fewer steps on their hardest point and stay in cache (16 measured best).
+  // CVODES's sensitivity module (kStaggered, kSimultaneous) the cost is
+  // CVODES's ~50 vector passes per step over P * block * (d + d^2) numbers,
+  // whatever the block; small blocks waste fewer steps on their hardest
+  // point and stay in cache (16 measured best). Without sensitivities, 16 is
+  // also best (per-vector overhead).
   int points_per_block = 16;
+  // The block size for kAugmented with sensitivities: one point's state is
+  // then (1 + P) (d + d*d) numbers (86 kB at P = 1800, d = 2), and CVODES
+  // keeps ~15 vectors of it (~1.3 MB at max order 5), so a single point per
+  // block stays near the 1 MB L2 and is stepped at its own pace (33 steps
+  // per point vs 56 per block of 4). Measured (1645 points, m = 900, CPU
+  // seconds over both threads, loaded VM): 1 point 5.8-6.4, 2: 6.2-7.1,
+  // 4: 7.2.
+  int sensitivity_points_per_block = 1;
   int num_threads = 1;         // parallel over blocks, one CVODES instance per thread
 
   // True when every option is in range; otherwise false with *error naming

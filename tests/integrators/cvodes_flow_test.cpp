@@ -125,11 +125,18 @@ class CvodesFlowDimTest : public ::testing::TestWithParam<int> {};
 // and x - h (same step sequence), so its effect on the difference quotient
 // is far below rtol / h = 1e-6. Tolerance 1e5 * rtol = 1e-5, relative to
 // max(1, |derivative|) (DerivativesNear); measured errors are ~1e-8 .. 1e-7.
-TEST_P(CvodesFlowDimTest, DerivativesMatchCentralDifferencesOfCvodes) {
-  const int d = GetParam();
+// The sensitivities are not under error control by default (kAugmented:
+// neither in the error test nor in the corrector's convergence test), so
+// their own error is not bounded by rtol directly; it is that of J, whose
+// equation has the same operator DV and which is controlled, amplified by
+// the forcing terms' O(1) size: ~100 rtol = 1e-8, still far below the
+// 1e-5 tolerance, which therefore also catches an uncontrolled drift of
+// the sensitivities (a defect would show at the rtol^0.5 = 1e-5 level or
+// worse, e.g. a missed forcing term is O(1)).
+void ExpectDerivativesMatchCentralDifferences(int d, const CvodesFlowOptions& options) {
   const TanhTestField field(d, 5, 11, 0.8);
   const Eigen::MatrixXd x = TestPoints(d, 5);
-  const CvodesFlow flow(TightOptions(1.5));
+  const CvodesFlow flow(options);
   FlowOutputs out;
   flow.Evaluate(field, x, Full(), &out);
   const int N = static_cast<int>(x.cols());
@@ -175,6 +182,30 @@ TEST_P(CvodesFlowDimTest, DerivativesMatchCentralDifferencesOfCvodes) {
                               CentralDifferenceJacobian(z_of_theta, field.Parameters(), h), tol));
   EXPECT_TRUE(DerivativesNear(out.dJ_dtheta,
                               CentralDifferenceJacobian(J_of_theta, field.Parameters(), h), tol));
+}
+
+// The defaults: kAugmented, no sensitivity error control, one point per block.
+TEST_P(CvodesFlowDimTest, DerivativesMatchCentralDifferencesOfCvodes) {
+  ExpectDerivativesMatchCentralDifferences(GetParam(), TightOptions(1.5));
+}
+
+// The other ways to the same sensitivities: CVODES's staggered module, and
+// the augmented state with the sensitivities under error control and
+// several points per block.
+TEST_P(CvodesFlowDimTest, DerivativesMatchCentralDifferencesForOtherMethods) {
+  CvodesFlowOptions options = TightOptions(1.5);
+  options.sensitivity_method = CvodesSensitivityMethod::kStaggered;
+  {
+    SCOPED_TRACE("staggered");
+    ExpectDerivativesMatchCentralDifferences(GetParam(), options);
+  }
+  options.sensitivity_method = CvodesSensitivityMethod::kAugmented;
+  options.sensitivity_error_control = true;
+  options.sensitivity_points_per_block = 3;
+  {
+    SCOPED_TRACE("augmented, error control, 3 points per block");
+    ExpectDerivativesMatchCentralDifferences(GetParam(), options);
+  }
 }
 
 // The reduced problems (no J, no sensitivities) integrate smaller states with
@@ -238,6 +269,26 @@ TEST_P(CvodesFlowDimTest, BlockingNormAndMethodChangeResultsOnlyWithinTolerance)
   o = options;
   o.sensitivity_error_control = false;
   expect_close(o, "no sensitivity error control");
+  o = options;
+  o.sensitivity_method = CvodesSensitivityMethod::kStaggered;
+  expect_close(o, "staggered");
+  o = options;
+  o.sensitivity_method = CvodesSensitivityMethod::kStaggered;
+  o.sensitivity_error_control = true;
+  expect_close(o, "staggered, error control");
+  o = options;
+  o.sensitivity_method = CvodesSensitivityMethod::kAugmented;
+  o.sensitivity_points_per_block = 4;
+  expect_close(o, "augmented, 4 points per block");
+  o.error_norm = CvodesErrorNorm::kBlockRms;
+  expect_close(o, "augmented, block RMS norm");
+  o.sensitivity_error_control = true;
+  expect_close(o, "augmented, block RMS norm, error control");
+  o.error_norm = CvodesErrorNorm::kPointMax;
+  expect_close(o, "augmented, error control");
+  o = options;
+  o.sensitivity_points_per_block = 9;  // more than the 8 points CvodesFlow stages
+  expect_close(o, "augmented, one block of 9 points");
 }
 
 // V = 0 (all parameters zero): z = x and J = I exactly, and every
@@ -345,6 +396,7 @@ TEST(CvodesFlowTest, ThreadCountDoesNotChangeResults) {
   options.rtol = 1e-7;
   options.atol = 1e-9;
   options.points_per_block = 5;  // 8 blocks of 4 or 5 points
+  options.sensitivity_method = CvodesSensitivityMethod::kStaggered;
   FlowOutputs one, two;
   CvodesFlowStats stats;
   CvodesFlow(options).Evaluate(field, x, Full(), &one, &stats);
@@ -362,6 +414,54 @@ TEST(CvodesFlowTest, ThreadCountDoesNotChangeResults) {
   EXPECT_TRUE(one.dJ_dtheta == two.dJ_dtheta);
 }
 
+// The same for the augmented state (the default method), whose blocks are
+// sized by sensitivity_points_per_block; and its results differ from the
+// staggered ones (another state, other steps) only within the tolerance:
+// a global error of ~100 rtol on O(1) values, tolerance 1e3 rtol.
+TEST(CvodesFlowTest, ThreadCountDoesNotChangeAugmentedResults) {
+  const TanhTestField field(2, 6, 21, 0.8);
+  const Eigen::MatrixXd x = TestPoints(2, 37);
+  CvodesFlowOptions options;
+  options.horizon = 1.5;
+  options.rtol = 1e-7;
+  options.atol = 1e-9;
+  options.points_per_block = 2;              // used without sensitivities only
+  options.sensitivity_points_per_block = 5;  // 8 blocks of 4 or 5 points
+  ASSERT_EQ(options.sensitivity_method, CvodesSensitivityMethod::kAugmented);
+  for (const bool error_control : {false, true}) {
+    SCOPED_TRACE(error_control ? "error control" : "no error control");
+    options.sensitivity_error_control = error_control;
+    options.num_threads = 1;
+    FlowOutputs one, two;
+    CvodesFlowStats stats;
+    CvodesFlow(options).Evaluate(field, x, Full(), &one, &stats);
+    EXPECT_EQ(stats.num_blocks, 8);
+    EXPECT_GT(stats.steps, 0);
+    EXPECT_EQ(stats.sensitivity_rhs_evaluations, stats.rhs_evaluations);
+    options.num_threads = 2;
+    CvodesFlow(options).Evaluate(field, x, Full(), &two);
+    EXPECT_TRUE(one.z == two.z);
+    EXPECT_TRUE(one.J == two.J);
+    EXPECT_TRUE(one.dz_dtheta == two.dz_dtheta);
+    EXPECT_TRUE(one.dJ_dtheta == two.dJ_dtheta);
+    options.num_threads = 3;
+    CvodesFlow(options).Evaluate(field, x, Full(), &two);
+    EXPECT_TRUE(one.dJ_dtheta == two.dJ_dtheta);
+
+    CvodesFlowOptions staggered = options;
+    staggered.sensitivity_method = CvodesSensitivityMethod::kStaggered;
+    FlowOutputs reference;
+    CvodesFlow(staggered).Evaluate(field, x, Full(), &reference);
+    const double tol = 1e3 * 1e-7;
+    EXPECT_TRUE(DerivativesNear(one.z, reference.z, tol));
+    EXPECT_TRUE(DerivativesNear(one.J, reference.J, tol));
+    EXPECT_TRUE(DerivativesNear(one.dz_dtheta, reference.dz_dtheta, tol));
+    EXPECT_TRUE(DerivativesNear(one.dJ_dtheta, reference.dJ_dtheta, tol));
+    // Not vacuous: the sensitivities are far from zero.
+    EXPECT_GT(one.dJ_dtheta.cwiseAbs().maxCoeff(), 0.1);
+  }
+}
+
 // A field that returns NaN once gamma_0 passes 0.5 (V = (1, 0) before):
 // point 1 gets there at t = 0.5, point 0 never. The error names the block,
 // the point, the time, and CVODES's flag; nothing is printed.
@@ -375,6 +475,7 @@ TEST(CvodesFlowTest, NanFieldIsReportedWithPointAndTime) {
   x << -5.0, 0.0, 0.0, 0.0;
   CvodesFlowOptions options;
   options.horizon = 2.0;
+  options.sensitivity_points_per_block = 16;  // both points in one block
   ::testing::internal::CaptureStderr();
   try {
     FlowOutputs out;
@@ -473,6 +574,10 @@ TEST(CvodesFlowTest, BadInputIsRejected) {
   EXPECT_FALSE(options.IsValid(&error));
   EXPECT_NE(error.find("points_per_block"), std::string::npos);
   options = CvodesFlowOptions();
+  options.sensitivity_points_per_block = 0;
+  EXPECT_FALSE(options.IsValid(&error));
+  EXPECT_NE(error.find("sensitivity_points_per_block"), std::string::npos);
+  options = CvodesFlowOptions();
   options.max_order = 13;
   EXPECT_FALSE(options.IsValid(&error));
   options = CvodesFlowOptions();
@@ -481,7 +586,8 @@ TEST(CvodesFlowTest, BadInputIsRejected) {
 }
 
 TEST(CvodesFlowTest, EnumsRoundTrip) {
-  for (auto m : {CvodesSensitivityMethod::kStaggered, CvodesSensitivityMethod::kSimultaneous})
+  for (auto m : {CvodesSensitivityMethod::kStaggered, CvodesSensitivityMethod::kSimultaneous,
+                 CvodesSensitivityMethod::kAugmented})
     EXPECT_EQ(CvodesSensitivityMethodFromString(ToString(m)), m);
   for (auto n : {CvodesErrorNorm::kPointMax, CvodesErrorNorm::kBlockRms})
     EXPECT_EQ(CvodesErrorNormFromString(ToString(n)), n);
