@@ -66,7 +66,8 @@ struct FitConfig {
   // fold between them. After the fit, each of up to barrier_rounds rounds
   // evaluates det J on a barrier_check_points^d grid of the collocation box,
   // adds the check points below det_floor to the barrier's points and refits
-  // from the result; it stops when no check point is below the floor.
+  // from the result; it stops when no check point is below the floor, and
+  // undoes a refit that lowered the check grid's min det J.
   // barrier_layout = false keeps the barrier off the layout's points, so the
   // first fit is unconstrained and the barrier acts only where it was found
   // needed.

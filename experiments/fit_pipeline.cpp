@@ -148,7 +148,11 @@ void ApplyStepsRule(const FitConfig& config, const DemonstrationSet& demos, FitO
 // still fold between them. Each round checks det J on a finer grid of the
 // same box (its 81 x 81 default contains the certificate's 41 x 41 grid),
 // adds the check points below the floor, lowest first and at most
-// kMaxPointsPerRound, and refits from the current parameters.
+// kMaxPointsPerRound, and refits from the current parameters. A refit can
+// also fold the map where the barrier has no points (measured on LASA
+// CShape: min det J on the check grid from +0.005 to -0.16), so a round is
+// kept only if the check grid's min det J did not fall; otherwise the
+// parameters before it are restored and refinement stops.
 void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOutcome* outcome) {
   constexpr int kMaxPointsPerRound = 256;
   Model& model = outcome->model;
@@ -158,18 +162,29 @@ void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOu
   check.points_per_dim = config.barrier_check_points;
   const Eigen::MatrixXd points = CollocationPoints(d, check);
   const std::unique_ptr<Flow> flow = MakeFlow(model.flow, config.threads);
-  nlohmann::json log = nlohmann::json::array();
-  Eigen::MatrixXd& added = outcome->barrier_points_added;
-  for (int round = 1;; ++round) {
+  // min det J on the check grid, and the points below the floor (lowest
+  // first; a NaN det J counts as -inf).
+  auto check_grid = [&](std::vector<std::pair<double, int>>* below) {
     FlowOutputs out;
     flow->Evaluate(*model.field, points, FlowRequest{}, &out);
-    std::vector<std::pair<double, int>> below;
+    below->clear();
     double min_det = std::numeric_limits<double>::infinity();
     for (int k = 0; k < points.cols(); ++k) {
       const double det = Eigen::Map<const Eigen::MatrixXd>(out.J.col(k).data(), d, d).determinant();
-      min_det = std::min(min_det, det);
-      if (!(det >= config.collocation.det_floor)) below.push_back({det, k});  // NaN counts
+      const double value = std::isnan(det) ? -std::numeric_limits<double>::infinity() : det;
+      min_det = std::min(min_det, value);
+      if (!(value >= config.collocation.det_floor)) below->push_back({value, k});
     }
+    std::sort(below->begin(), below->end(), [](const auto& a, const auto& b) {
+      return std::tie(a.first, a.second) < std::tie(b.first, b.second);
+    });
+    return min_det;
+  };
+  nlohmann::json log = nlohmann::json::array();
+  Eigen::MatrixXd& added = outcome->barrier_points_added;
+  std::vector<std::pair<double, int>> below;
+  double min_det = check_grid(&below);
+  for (int round = 1;; ++round) {
     nlohmann::json entry = {{"round", round},
                             {"check_points", points.cols()},
                             {"below_floor", below.size()},
@@ -178,19 +193,32 @@ void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOu
       log.push_back(entry);
       break;
     }
-    std::sort(below.begin(), below.end(), [](const auto& a, const auto& b) {
-      return std::tie(a.first, a.second) < std::tie(b.first, b.second);
-    });
     below.resize(std::min<size_t>(below.size(), kMaxPointsPerRound));
     const Eigen::Index old_count = added.cols();
     added.conservativeResize(d, old_count + static_cast<Eigen::Index>(below.size()));
     for (size_t i = 0; i < below.size(); ++i) added.col(old_count + i) = points.col(below[i].second);
     entry["added"] = below.size();
+    const Eigen::VectorXd field_before = model.field->Parameters();
+    const Eigen::VectorXd latent_before = model.latent.Parameters();
+    const SolverSummary summary_before = outcome->summary;
     outcome->summary = SolveFromCurrent(config, demos, added, &model);
     entry["final_cost"] = outcome->summary.final_cost;
     entry["solver_seconds"] = outcome->summary.wall_time_seconds;
+    const double previous_min_det = min_det;
+    if (outcome->summary.IsSolutionUsable()) min_det = check_grid(&below);
+    if (!outcome->summary.IsSolutionUsable() || !(min_det >= previous_min_det)) {
+      entry["rejected"] = outcome->summary.IsSolutionUsable()
+                              ? "the refit lowered min det J on the check grid to " +
+                                    std::to_string(min_det) + "; the round's parameters were discarded"
+                              : "the refit failed: " + outcome->summary.BriefReport();
+      model.field->SetParameters(field_before);
+      model.latent.SetParameters(latent_before);
+      outcome->summary = summary_before;
+      added.conservativeResize(d, old_count);
+      log.push_back(entry);
+      break;
+    }
     log.push_back(entry);
-    if (!outcome->summary.IsSolutionUsable()) break;
   }
   outcome->barrier_refinement_log = log;
 }

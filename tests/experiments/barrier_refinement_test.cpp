@@ -1,7 +1,8 @@
 // Barrier refinement (RefineBarrier): a fit whose barrier has no points of
 // its own (barrier_layout = false) keeps the fold of tests/support/
 // folding_case.hpp; refinement finds the fold on its check grid, puts the
-// barrier there, and the refitted map no longer folds.
+// barrier there, and the refitted map no longer folds. A refit that folds
+// the map is undone.
 #include <gtest/gtest.h>
 
 #include <Eigen/Core>
@@ -61,8 +62,9 @@ TEST(BarrierRefinementTest, FindsTheFoldOnItsCheckGridAndRemovesIt) {
   EXPECT_LT(log[0]["min_det_J"].get<double>(), 0.0);
   EXPECT_GT(log[0]["below_floor"].get<int>(), 0);
   EXPECT_EQ(log[0]["added"], log[0]["below_floor"]);
-  // The last entry is a check without a refit; on a clean check grid it
-  // found no point below the floor (or the rounds ran out).
+  // Every round was kept (each raised min det J on the check grid); the
+  // last entry is a check without a refit.
+  for (const auto& entry : log) EXPECT_FALSE(entry.contains("rejected")) << log.dump();
   const nlohmann::json& last = log.back();
   EXPECT_FALSE(last.contains("added"));
   EXPECT_LE(static_cast<int>(log.size()), config.barrier_rounds + 1);
@@ -76,6 +78,32 @@ TEST(BarrierRefinementTest, FindsTheFoldOnItsCheckGridAndRemovesIt) {
   const double min_det = MinDetJ(*outcome.model.field, c.flow, 1.5, 61);
   EXPECT_GT(min_det, 0.0) << log.dump();
   EXPECT_TRUE(outcome.summary.IsSolutionUsable()) << outcome.summary.BriefReport();
+}
+
+TEST(BarrierRefinementTest, ARefitThatFoldsTheMapIsUndone) {
+  // Data from the folding map; the model starts from the same fold at
+  // 0.19 of its strength (unfolded, but below the floor near the corner),
+  // and a barrier too weak to matter lets the refit follow the data into
+  // the fold: the round must be rejected and the start restored.
+  FoldingCase c;
+  c.field.SetParameters(c.FoldingParameters());
+  const DemonstrationSet demos = FoldedModelData(c);
+  c.field.SetParameters(0.19 * c.FoldingParameters());
+  const double start_min_det = MinDetJ(c.field, c.flow, 1.5, 31);
+  FitConfig config = RefinementConfig();
+  ASSERT_GT(start_min_det, 0.0);
+  ASSERT_LT(start_min_det, config.collocation.det_floor);
+  config.collocation.barrier_weight = 1e-12;
+  FitOutcome outcome = FoldedOutcome(c);
+  outcome.demonstrations = demos;
+  const Eigen::VectorXd before = outcome.model.field->Parameters();
+  RefineBarrier(config, demos, &outcome);
+
+  const nlohmann::json& log = outcome.barrier_refinement_log;
+  ASSERT_EQ(log.size(), 1u) << log.dump();
+  EXPECT_TRUE(log[0].contains("rejected")) << log.dump();
+  EXPECT_EQ(outcome.model.field->Parameters(), before);
+  EXPECT_EQ(outcome.barrier_points_added.cols(), 0);
 }
 
 TEST(BarrierRefinementTest, ACleanMapIsLeftAlone) {

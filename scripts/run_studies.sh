@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# Regenerates the committed studies of results/ from their configs: each
+# sweep runs in out/<config> (resumable: rerun after a kill), then the
+# sweeps of one study are merged into results/<study> and its figures drawn.
+#   scripts/run_studies.sh DATA_DIR [study...]
+# studies: seed_reproduction hyperparameters solver_comparison (default: all)
+# Environment: DIFFEOFLOW (the program, default build/release/experiments/
+# diffeoflow), JOBS (points at once, default 1; every config has threads = 1).
+# Runtimes on a 2-core laptop CPU: results/<study>/README.md.
+set -euo pipefail
+here="$(cd "$(dirname "$0")/.." && pwd)"
+data="${1:?usage: run_studies.sh DATA_DIR [study...]}"
+shift
+studies=("$@")
+[ ${#studies[@]} -gt 0 ] || studies=(seed_reproduction hyperparameters solver_comparison)
+program="${DIFFEOFLOW:-$here/build/release/experiments/diffeoflow}"
+jobs="${JOBS:-1}"
+export DIFFEOFLOW_DATA="$data"
+
+sweep() {  # config name
+  "$program" sweep "$here/experiments/configs/$1.toml" --out "$here/out/$1" --jobs "$jobs"
+}
+
+study() {  # study name, then its configs
+  local name="$1"
+  shift
+  local dirs=()
+  for config in "$@"; do
+    sweep "$config"
+    dirs+=("$here/out/$config")
+  done
+  "$program" merge "${dirs[@]}" --out "$here/results/$name"
+  "$program" figures "$here/results/$name" --data "$data"
+}
+
+for name in "${studies[@]}"; do
+  case "$name" in
+    seed_reproduction)
+      study seed_reproduction seed_reproduction_ridge seed_reproduction_lm seed_reproduction_adam ;;
+    hyperparameters)
+      study hyperparameters hyperparameters_ridge hyperparameters_lm ;;
+    solver_comparison)
+      # The same RFF problem (no barrier, from W = 0) for LM and Adam; the
+      # Adam point is the seed reproduction's, found done in out/.
+      study solver_comparison solver_comparison_lm seed_reproduction_adam ;;
+    *) echo "unknown study '$name'" >&2; exit 2 ;;
+  esac
+done
