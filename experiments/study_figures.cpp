@@ -127,9 +127,16 @@ CostTrace TraceOf(const json& result) {
   if (!log.is_array()) return trace;
   trace.seconds.resize(static_cast<Eigen::Index>(log.size()));
   trace.cost.resize(static_cast<Eigen::Index>(log.size()));
+  // LM only accepts steps that lower C, so its cost is the running minimum
+  // of the log; logs written before the solver recorded the accepted cost
+  // (up to commit 351d182) hold each rejected candidate's cost instead.
+  const bool monotone = result.contains("fit_summary") && result.at("fit_summary").is_object() &&
+                        result.at("fit_summary").value("solver", "") == "levenberg_marquardt";
   for (size_t k = 0; k < log.size(); ++k) {
-    trace.seconds[static_cast<Eigen::Index>(k)] = offset + NumberAt(log[k], "elapsed_seconds");
-    trace.cost[static_cast<Eigen::Index>(k)] = NumberAt(log[k], "cost");
+    const auto i = static_cast<Eigen::Index>(k);
+    trace.seconds[i] = offset + NumberAt(log[k], "elapsed_seconds");
+    trace.cost[i] = NumberAt(log[k], "cost");
+    if (monotone && k > 0) trace.cost[i] = std::min(trace.cost[i], trace.cost[i - 1]);
   }
   return trace;
 }

@@ -2,6 +2,12 @@
 """Summarise a sweep's table.csv by one grid key, as Markdown on stdout.
 
     scripts/study_summary.py DIR/table.csv --by barrier_weight [--baseline 0]
+    scripts/study_summary.py DIR/table.csv --by field,barrier_weight,barrier_rounds \
+        [--baseline rff,0,] [--shapes A,B,...]
+
+With several keys, a group is their values joined by commas (an empty cell,
+e.g. a key that a row's code version did not have, stays empty), and so is
+--baseline. --shapes keeps only those shapes.
 
 Per value of the key: points, mean RMSE, mean DTW per length, mean final
 distance, the smallest min det J and how many rows have min det J <= 0, the
@@ -27,17 +33,23 @@ def number(row, column):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("table")
-    parser.add_argument("--by", required=True, help="the grid key to group by")
+    parser.add_argument("--by", required=True, help="the grid key(s) to group by, comma separated")
     parser.add_argument("--baseline", help="the value of --by to compare against")
+    parser.add_argument("--shapes", help="keep only these shapes, comma separated")
     args = parser.parse_args()
 
     with open(args.table, newline="") as handle:
         rows = list(csv.DictReader(handle))
-    if not rows or args.by not in rows[0]:
-        sys.exit(f"{args.table}: no rows, or no column '{args.by}'")
+    keys = args.by.split(",")
+    if args.shapes:
+        wanted = set(args.shapes.split(","))
+        rows = [row for row in rows if row["shape"] in wanted]
+    missing = [key for key in keys if not rows or key not in rows[0]]
+    if not rows or missing:
+        sys.exit(f"{args.table}: no rows, or no column {', '.join(missing)}")
     groups = collections.OrderedDict()
     for row in rows:
-        groups.setdefault(row[args.by], []).append(row)
+        groups.setdefault(",".join(row[key] for key in keys), []).append(row)
 
     print(f"| {args.by} | points | failed | mean RMSE | mean DTW/length | mean final distance "
           "| smallest min det J | rows with min det J <= 0 | certified | checked | violated "

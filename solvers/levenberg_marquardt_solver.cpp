@@ -79,7 +79,10 @@ class RecordingCallback final : public ceres::IterationCallback {
   ceres::CallbackReturnType operator()(const ceres::IterationSummary& it) override {
     SolverIterationLog entry;
     entry.iteration = it.iteration;
-    entry.cost = it.cost;
+    // Ceres reports the rejected candidate's cost for an unsuccessful step;
+    // the log holds C(theta) of the iterate, which that step left unchanged.
+    if (it.iteration == 0 || it.step_is_successful) accepted_cost_ = it.cost;
+    entry.cost = accepted_cost_;
     entry.gradient_norm = it.gradient_norm;
     entry.step_norm = it.iteration == 0 ? 0.0 : it.step_norm;
     entry.elapsed_seconds = it.cumulative_time_in_seconds;
@@ -94,6 +97,7 @@ class RecordingCallback final : public ceres::IterationCallback {
   const double* state_;
   Eigen::VectorXd* last_good_;
   SolverSummary* summary_;
+  double accepted_cost_ = 0.0;
 };
 
 ceres::LinearSolverType ToCeres(LinearSolverType type) {

@@ -82,6 +82,25 @@ TEST(LevenbergMarquardtTest, RosenbrockConvergesToKnownMinimum) {
   EXPECT_EQ(static_cast<int>(summary.log.size()), summary.iterations + 1);
 }
 
+TEST(LevenbergMarquardtTest, TheLogHoldsTheAcceptedCostAfterRejectedSteps) {
+  // From far off, LM rejects steps while it shrinks its trust region
+  // (measured: the message counts the rejected ones); a rejected step leaves
+  // theta, hence C, unchanged, so the logged cost never increases and ends
+  // at the final cost.
+  ExponentialFitProblem problem;
+  Eigen::VectorXd theta = Eigen::Vector2d(1.0, 6.0);
+  LevenbergMarquardtOptions options;
+  options.max_iterations = 100;
+  const SolverSummary summary = SolveLevenbergMarquardt(problem, options, &theta);
+  ASSERT_TRUE(summary.IsSolutionUsable()) << summary.BriefReport();
+  ASSERT_EQ(summary.message.find(" 0 rejected"), std::string::npos)
+      << "the start must make LM reject a step: " << summary.message;
+  for (size_t k = 1; k < summary.log.size(); ++k) {
+    EXPECT_LE(summary.log[k].cost, summary.log[k - 1].cost) << k;
+  }
+  EXPECT_DOUBLE_EQ(summary.log.back().cost, summary.final_cost);
+}
+
 TEST(LevenbergMarquardtTest, ExponentialCurveFitRecoversParameters) {
   ExponentialFitProblem problem;
   Eigen::VectorXd theta = Eigen::Vector2d(1.0, -1.0);
