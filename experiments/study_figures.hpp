@@ -40,7 +40,8 @@
 //                     point of those rows has a model (report.notes says so).
 //   cost_vs_time.EXT  WriteCostVersusTimeFigure: a panel per shape (or only
 //                     curve_shapes), a trace per method from fit_summary.log
-//                     (cost against elapsed_seconds). An LM fit warm-started
+//                     (cost against elapsed_seconds; for LM the running
+//                     minimum, i.e. the accepted cost). An LM fit warm-started
 //                     by ridge (warm_start_summary present) is offset by the
 //                     warm start's wall_time_seconds, so its time axis is the
 //                     whole solver time, and its first entry (the warm

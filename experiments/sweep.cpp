@@ -903,12 +903,16 @@ MergeReport MergeSweeps(const std::vector<std::string>& dirs, const std::string&
   for (auto& [key, stored] : by_key) {
     const std::string target = PointPath(out_dir, key);
     if (!ReadPointResult(target, key)) {
-      // The model first, so that a point file always has its model.
+      // The model first, so that a copied point has its model whenever the
+      // source had it (committed results keep their points but not their
+      // models, which a rerun makes).
       const std::string model_file = stored.document.value("model_file", "");
-      if (!model_file.empty()) {
-        const fs::path source = fs::path(stored.path).parent_path().parent_path() / model_file;
+      const fs::path source = fs::path(stored.path).parent_path().parent_path() / model_file;
+      if (!model_file.empty() && fs::is_regular_file(source)) {
         fs::create_directories((fs::path(out_dir) / model_file).parent_path());
         WriteFileAtomically((fs::path(out_dir) / model_file).string(), ReadText(source.string()));
+      } else if (!model_file.empty() && warnings) {
+        *warnings << "no model " << source.string() << " for " << stored.path << "\n";
       }
       WriteFileAtomically(target, stored.text);
       ++report.copied;

@@ -2,9 +2,11 @@
 # Runs the Google Benchmark suites and writes results/benchmarks/*.json and
 # results/benchmarks/README.md (with the machine and the commands).
 #   scripts/run_benchmarks.sh [suite ...]   (default: every *_benchmark)
+# BENCHMARK_BIN: the folder of the benchmark programs (default build/release/experiments);
+# BENCHMARK_FILTER: a --benchmark_filter for every suite (default: all).
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
-bin="$here/build/release/experiments"
+bin="${BENCHMARK_BIN:-$here/build/release/experiments}"
 out="$here/results/benchmarks"
 mkdir -p "$out"
 suites=("$@")
@@ -14,6 +16,7 @@ fi
 for suite in "${suites[@]}"; do
   echo "running $suite" >&2
   "$bin/$suite" --benchmark_format=json --benchmark_repetitions=3 \
+    --benchmark_filter="${BENCHMARK_FILTER:-.}" \
     --benchmark_report_aggregates_only=true > "$out/$suite.json.tmp"
   mv "$out/$suite.json.tmp" "$out/$suite.json"
 done

@@ -7,11 +7,14 @@
 
 With several keys, a group is their values joined by commas (an empty cell,
 e.g. a key that a row's code version did not have, stays empty), and so is
---baseline. --shapes keeps only those shapes.
+--baseline. --shapes keeps only those shapes; "single" and "multi" are the
+26 single-pattern and the 4 multi-pattern LASA shapes.
 
-Per value of the key: points, mean RMSE, mean DTW per length, mean final
-distance, the smallest min det J and how many rows have min det J <= 0, the
-verdict counts, mean fit time. With --baseline: per shape, the RMSE of each
+Per value of the key: points, mean RMSE, mean DTW per length, mean swept
+error area, mean final distance, the smallest min det J and how many rows
+have min det J <= 0, the verdict counts, mean fit time, mean time per solver
+iteration (solver_seconds / fit_iterations: an LM iteration, an Adam epoch,
+the ridge's one solve) and the mean f(x) query time the evaluation measured. With --baseline: per shape, the RMSE of each
 other value relative to the baseline's, with the mean ratio, the ratio of the
 means and the worst shape. Rows that failed are counted and left out of the
 means.
@@ -21,6 +24,8 @@ import collections
 import csv
 import statistics
 import sys
+
+MULTI = {"Multi_Models_1", "Multi_Models_2", "Multi_Models_3", "Multi_Models_4"}
 
 
 def number(row, column):
@@ -35,13 +40,17 @@ def main():
     parser.add_argument("table")
     parser.add_argument("--by", required=True, help="the grid key(s) to group by, comma separated")
     parser.add_argument("--baseline", help="the value of --by to compare against")
-    parser.add_argument("--shapes", help="keep only these shapes, comma separated")
+    parser.add_argument("--shapes", help="keep only these shapes (comma separated), or single, multi")
     args = parser.parse_args()
 
     with open(args.table, newline="") as handle:
         rows = list(csv.DictReader(handle))
     keys = args.by.split(",")
-    if args.shapes:
+    if args.shapes == "single":
+        rows = [row for row in rows if row["shape"] not in MULTI]
+    elif args.shapes == "multi":
+        rows = [row for row in rows if row["shape"] in MULTI]
+    elif args.shapes:
         wanted = set(args.shapes.split(","))
         rows = [row for row in rows if row["shape"] in wanted]
     missing = [key for key in keys if not rows or key not in rows[0]]
@@ -51,10 +60,10 @@ def main():
     for row in rows:
         groups.setdefault(",".join(row[key] for key in keys), []).append(row)
 
-    print(f"| {args.by} | points | failed | mean RMSE | mean DTW/length | mean final distance "
-          "| smallest min det J | rows with min det J <= 0 | certified | checked | violated "
-          "| mean fit s |")
-    print("|---" * 12 + "|")
+    print(f"| {args.by} | points | failed | mean RMSE | mean DTW/length | mean swept area "
+          "| mean final distance | smallest min det J | rows with min det J <= 0 | certified "
+          "| checked | violated | mean fit s | s/iteration | query us |")
+    print("|---" * 15 + "|")
     for value, group in groups.items():
         ok = [row for row in group if row["status"] == "ok"]
         verdicts = collections.Counter(row["verdict"] for row in ok)
@@ -63,11 +72,16 @@ def main():
         def mean(column):
             return statistics.fmean(number(row, column) for row in ok) if ok else float("nan")
 
+        per_iteration = (statistics.fmean(number(row, "solver_seconds") /
+                                          max(1.0, number(row, "fit_iterations")) for row in ok)
+                         if ok else float("nan"))
         print(f"| {value} | {len(group)} | {len(group) - len(ok)} | {mean('rmse'):.4g} "
-              f"| {mean('dtw_per_length'):.4g} | {mean('final_distance'):.4g} "
+              f"| {mean('dtw_per_length'):.4g} | {mean('swept_error_area'):.4g} "
+              f"| {mean('final_distance'):.4g} "
               f"| {min(dets) if dets else float('nan'):.4g} | {sum(d <= 0 for d in dets)} "
               f"| {verdicts['certified']} | {verdicts['checked']} | {verdicts['violated']} "
-              f"| {mean('fit_seconds'):.3g} |")
+              f"| {mean('fit_seconds'):.3g} | {per_iteration:.3g} "
+              f"| {mean('query_microseconds'):.3g} |")
 
     if args.baseline is None:
         return

@@ -471,6 +471,11 @@ TEST_F(SweepTest, SavedModelsAreTheFittedModelsAndMergeCopiesThem) {
     ++models;
   }
   EXPECT_EQ(models, 4);
+  // A folder whose models were not kept (committed results) still merges.
+  fs::remove_all(fs::path(Path("shard1")) / "models");
+  const MergeReport without = MergeSweeps({Path("shard1")}, Path("again"), {}, nullptr);
+  EXPECT_EQ(without.copied, 2);
+  EXPECT_FALSE(fs::exists(fs::path(Path("again")) / "models"));
   // Without the key, no models.
   Sweep(kSmallStudy, Path("plain"));
   EXPECT_FALSE(fs::exists(fs::path(Path("plain")) / "models"));
