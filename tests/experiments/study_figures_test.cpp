@@ -6,7 +6,6 @@
 #include "experiments/study_figures.hpp"
 
 #include <gtest/gtest.h>
-#include <png.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -20,12 +19,17 @@
 
 #include "experiments/sweep.hpp"
 #include "integrators/errors.hpp"
+#include "tests/support/png_image.hpp"
 
 namespace diffeoflow {
 namespace {
 
 namespace fs = std::filesystem;
 using nlohmann::json;
+using testing::CountPixels;
+using testing::DecodedPng;
+using testing::DecodePng;
+using testing::NonWhitePixels;
 
 // 1 shape x 2 feature counts x 2 seeds = 4 ridge points, models kept.
 constexpr const char* kSmallStudy = R"(
@@ -42,48 +46,6 @@ save_models = true
 [grid]
 features = [20, 40]
 )";
-
-struct DecodedPng {
-  bool ok = false;
-  int width = 0, height = 0;
-  std::vector<unsigned char> rgba;  // row-major, 4 bytes per pixel
-  std::string message;
-};
-
-DecodedPng DecodePng(const std::string& path) {
-  DecodedPng result;
-  png_image image;
-  std::memset(&image, 0, sizeof(image));
-  image.version = PNG_IMAGE_VERSION;
-  if (!png_image_begin_read_from_file(&image, path.c_str())) {
-    result.message = image.message;
-    return result;
-  }
-  image.format = PNG_FORMAT_RGBA;
-  result.rgba.resize(PNG_IMAGE_SIZE(image));
-  if (!png_image_finish_read(&image, nullptr, result.rgba.data(), 0, nullptr)) {
-    result.message = image.message;
-    png_image_free(&image);
-    return result;
-  }
-  result.ok = true;
-  result.width = static_cast<int>(image.width);
-  result.height = static_cast<int>(image.height);
-  return result;
-}
-
-template <typename Pred>
-int CountPixels(const DecodedPng& png, Pred pred) {
-  int count = 0;
-  for (size_t k = 0; k + 3 < png.rgba.size(); k += 4) {
-    if (pred(png.rgba[k], png.rgba[k + 1], png.rgba[k + 2])) ++count;
-  }
-  return count;
-}
-
-int NonWhitePixels(const DecodedPng& png) {
-  return CountPixels(png, [](int r, int g, int b) { return r < 250 || g < 250 || b < 250; });
-}
 
 // The first two method colours (figures.cpp's palette): blue 0x1f77b4 and
 // orange 0xff7f0e.
