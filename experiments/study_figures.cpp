@@ -115,9 +115,10 @@ size_t IndexOf(const std::vector<std::string>& items, const std::string& item) {
 
 CostTrace TraceOf(const json& result) {
   CostTrace trace;
-  const json log = result.contains("fit_summary") && result.at("fit_summary").is_object()
-                       ? result.at("fit_summary").value("log", json::array())
-                       : json::array();
+  const json summary = result.contains("fit_summary") && result.at("fit_summary").is_object()
+                           ? result.at("fit_summary")
+                           : json::object();
+  const json log = summary.value("log", json::array());
   double offset = 0.0;
   if (result.contains("warm_start_summary") && result.at("warm_start_summary").is_object()) {
     const double warm_seconds = NumberAt(result.at("warm_start_summary"), "wall_time_seconds");
@@ -130,8 +131,7 @@ CostTrace TraceOf(const json& result) {
   // LM only accepts steps that lower C, so its cost is the running minimum
   // of the log; logs written before the solver recorded the accepted cost
   // (up to commit 351d182) hold each rejected candidate's cost instead.
-  const bool monotone = result.contains("fit_summary") && result.at("fit_summary").is_object() &&
-                        result.at("fit_summary").value("solver", "") == "levenberg_marquardt";
+  const bool monotone = summary.value("solver", "") == "levenberg_marquardt";
   for (size_t k = 0; k < log.size(); ++k) {
     const auto i = static_cast<Eigen::Index>(k);
     trace.seconds[i] = offset + NumberAt(log[k], "elapsed_seconds");

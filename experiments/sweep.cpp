@@ -450,9 +450,9 @@ json RunPoint(const StudyPoint& point, const std::string& study_name, const std:
       throw NumericalError("the solver failed: " + outcome.summary.BriefReport());
     }
     if (!model_path.empty()) {
-      fs::create_directories((fs::path(out_dir) / model_path).parent_path());
-      WriteFileAtomically((fs::path(out_dir) / model_path).string(),
-                          outcome.model.ToJson().dump(1) + "\n");
+      const fs::path target = fs::path(out_dir) / model_path;
+      fs::create_directories(target.parent_path());
+      WriteFileAtomically(target.string(), outcome.model.ToJson().dump(1) + "\n");
       result["model_file"] = model_path;
     }
     const auto eval_start = Clock::now();

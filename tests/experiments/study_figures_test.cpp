@@ -20,6 +20,7 @@
 #include "experiments/sweep.hpp"
 #include "integrators/errors.hpp"
 #include "tests/support/png_image.hpp"
+#include "tests/support/sweep_fixtures.hpp"
 
 namespace diffeoflow {
 namespace {
@@ -30,22 +31,12 @@ using testing::CountPixels;
 using testing::DecodedPng;
 using testing::DecodePng;
 using testing::NonWhitePixels;
+using testing::ReadFile;
+using testing::Shell;
 
-// 1 shape x 2 feature counts x 2 seeds = 4 ridge points, models kept.
-constexpr const char* kSmallStudy = R"(
-name = "small"
-shapes = ["synthetic"]
-seeds = [1, 2]
-solver = "ridge"
-loss = "latent"
-integrator = "euler"
-steps = 1
-threads = 1
-certify_resolution = 11
-save_models = true
-[grid]
-features = [20, 40]
-)";
+// The small ridge study, models kept.
+const std::string kSmallStudy = std::string("save_models = true\n") + testing::kSmallRidgeStudy;
+
 
 // The first two method colours (figures.cpp's palette): blue 0x1f77b4 and
 // orange 0xff7f0e.
@@ -54,21 +45,6 @@ int BluePixels(const DecodedPng& png) {
 }
 int OrangePixels(const DecodedPng& png) {
   return CountPixels(png, [](int r, int g, int b) { return r > 230 && g > 100 && g < 150 && b < 50; });
-}
-
-std::string ReadFile(const fs::path& path) {
-  std::ifstream file(path, std::ios::binary);
-  return std::string((std::istreambuf_iterator<char>(file)), std::istreambuf_iterator<char>());
-}
-
-// Runs a shell command; returns its exit status and stdout + stderr.
-std::pair<int, std::string> Shell(const std::string& command) {
-  FILE* pipe = ::popen((command + " 2>&1").c_str(), "r");
-  std::string output;
-  char buffer[4096];
-  while (size_t n = std::fread(buffer, 1, sizeof(buffer), pipe)) output.append(buffer, n);
-  const int status = ::pclose(pipe);
-  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, output};
 }
 
 // The cells of the summary.md row whose method is `method` (trimmed), empty
@@ -211,9 +187,7 @@ TEST_F(StudyFiguresTest, ExplicitMethodKeysLabelTheColumnsAndSvgIsWritten) {
 }
 
 TEST_F(StudyFiguresTest, WithoutSavedModelsTheGridIsSkippedAndTheCellsListed) {
-  std::string text = kSmallStudy;
-  text.replace(text.find("save_models = true"), std::strlen("save_models = true"), "");
-  const std::string sweep = Sweep(text);
+  const std::string sweep = Sweep(testing::kSmallRidgeStudy);
   const StudyFigureReport report = WriteStudyFigures(sweep, {});
   ASSERT_EQ(report.missing_models.size(), 2u);
   EXPECT_NE(report.missing_models[0].find("synthetic / features=20"), std::string::npos);

@@ -20,29 +20,19 @@
 #include "experiments/provenance.hpp"
 #include "integrators/errors.hpp"
 #include "problems/model.hpp"
+#include "tests/support/sweep_fixtures.hpp"
 
 namespace diffeoflow {
 namespace {
 
 namespace fs = std::filesystem;
+using testing::ReadFile;
+using testing::Shell;
+
+constexpr const char* kSmallStudy = testing::kSmallRidgeStudy;
 
 // tests/experiments/sweep_test.cpp -> the repository root.
 const fs::path kRepository = fs::path(__FILE__).parent_path().parent_path().parent_path();
-
-// 1 shape x 2 feature counts x 2 seeds = 4 ridge points.
-constexpr const char* kSmallStudy = R"(
-name = "small"
-shapes = ["synthetic"]
-seeds = [1, 2]
-solver = "ridge"
-loss = "latent"
-integrator = "euler"
-steps = 1
-threads = 1
-certify_resolution = 11
-[grid]
-features = [20, 40]
-)";
 
 class SweepTest : public ::testing::Test {
  protected:
@@ -74,11 +64,6 @@ class SweepTest : public ::testing::Test {
   fs::path dir_;
 };
 
-std::string ReadFile(const fs::path& path) {
-  std::ifstream file(path, std::ios::binary);
-  return std::string((std::istreambuf_iterator<char>(file)), std::istreambuf_iterator<char>());
-}
-
 std::string ErrorOf(const std::string& text, const std::string& source = "bad.toml") {
   try {
     ParseStudy(text, source).Expand();
@@ -86,16 +71,6 @@ std::string ErrorOf(const std::string& text, const std::string& source = "bad.to
     return error.what();
   }
   return "";
-}
-
-// Runs a shell command; returns its exit status and stdout + stderr.
-std::pair<int, std::string> Shell(const std::string& command) {
-  FILE* pipe = ::popen((command + " 2>&1").c_str(), "r");
-  std::string output;
-  char buffer[4096];
-  while (size_t n = std::fread(buffer, 1, sizeof(buffer), pipe)) output.append(buffer, n);
-  const int status = ::pclose(pipe);
-  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, output};
 }
 
 std::vector<fs::path> PointFiles(const fs::path& out) {
