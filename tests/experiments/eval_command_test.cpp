@@ -10,14 +10,13 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
-#include <random>
 #include <sstream>
 
 #include <nlohmann/json.hpp>
 
 #include "problems/model.hpp"
-#include "problems/rff_field.hpp"
 #include "problems/shape_catalog.hpp"
+#include "tests/support/random_rff_model.hpp"
 
 namespace diffeoflow {
 namespace {
@@ -128,21 +127,7 @@ TEST(EvalCommandTest, WritesTheCertificateAndAFigure) {
 // ~3, so x + V(x) folds (det J <= 0 somewhere in the data box); on the
 // synthetic shape so that eval finds its demonstrations without data.
 Model FoldingModel() {
-  const DemonstrationSet demos = LoadShape("synthetic", std::nullopt);
-  Model model;
-  model.shape = demos.shape;
-  model.field = std::make_unique<RffField>(2, 20, 6.0, 11);
-  std::mt19937_64 rng(3);
-  std::uniform_real_distribution<double> uniform(-3.0, 3.0);
-  Eigen::VectorXd theta(model.field->NumParameters());
-  for (Eigen::Index p = 0; p < theta.size(); ++p) theta[p] = uniform(rng);
-  model.field->SetParameters(theta);
-  model.flow.integrator = "euler";
-  model.flow.steps = 1;
-  model.flow.horizon = 1.0;
-  model.goal = demos.goal;
-  model.normalisation = demos.normalisation;
-  return model;
+  return testing::RandomRffModel(LoadShape("synthetic", std::nullopt), 3.0, "euler", 1);
 }
 
 TEST(EvalCommandTest, AViolatedModelFailsUnlessAllowedAndStillWritesItsFiles) {

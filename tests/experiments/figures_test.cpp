@@ -11,7 +11,6 @@
 #include <filesystem>
 #include <fstream>
 #include <limits>
-#include <random>
 
 #include "experiments/atomic_file.hpp"
 #include "experiments/evaluation.hpp"
@@ -19,6 +18,7 @@
 #include "problems/rff_field.hpp"
 #include "problems/shape_catalog.hpp"
 #include "tests/support/png_image.hpp"
+#include "tests/support/random_rff_model.hpp"
 
 namespace diffeoflow {
 namespace {
@@ -73,20 +73,7 @@ ParsedSvg ParseSvg(const std::string& path) {
 // A small model on the synthetic demos: 20 RFF features with weights in
 // [-0.05, 0.05] (a gentle deformation of the identity), RK4 with 4 steps.
 Model SmallModel(const DemonstrationSet& demos) {
-  Model model;
-  model.shape = demos.shape;
-  model.field = std::make_unique<RffField>(2, 20, 6.0, 11);
-  std::mt19937_64 rng(3);
-  std::uniform_real_distribution<double> uniform(-0.05, 0.05);
-  Eigen::VectorXd theta(model.field->NumParameters());
-  for (Eigen::Index p = 0; p < theta.size(); ++p) theta[p] = uniform(rng);
-  model.field->SetParameters(theta);
-  model.flow.integrator = "rk4";
-  model.flow.steps = 4;
-  model.flow.horizon = 1.0;
-  model.goal = demos.goal;
-  model.normalisation = demos.normalisation;
-  return model;
+  return testing::RandomRffModel(demos, 0.05, "rk4", 4);
 }
 
 class ModelFigureTest : public ::testing::Test {
