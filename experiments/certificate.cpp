@@ -621,6 +621,7 @@ Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
     }
   });
 
+  std::vector<int> failed_with_end;
   int worst = 0, reached = 0, worst_rollout = -1, moving = 0;
   double min_speed = std::numeric_limits<double>::infinity(), max_speed = 0.0;
   std::vector<int> cluster_leaders;
@@ -651,6 +652,7 @@ Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
         break;
     }
     if (r.status != RolloutStatus::kReached) {
+      if (ends.col(p).allFinite()) failed_with_end.push_back(p);
       const double distance = std::isfinite(r.end_distance) ? r.end_distance
                                                             : std::numeric_limits<double>::infinity();
       if (worst_rollout < 0 || distance > c.worst_rollout_end_distance) {
@@ -664,6 +666,10 @@ Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
   c.fraction_reaching_goal = static_cast<double>(reached) / n;
   c.spurious_attractors = static_cast<int>(cluster_leaders.size());
   if (worst_rollout >= 0) c.worst_rollout_start = points.col(worst_rollout);
+  c.failed_rollout_ends.resize(d, static_cast<Eigen::Index>(failed_with_end.size()));
+  for (size_t i = 0; i < failed_with_end.size(); ++i) {
+    c.failed_rollout_ends.col(static_cast<Eigen::Index>(i)) = ends.col(failed_with_end[i]);
+  }
 
   const bool det_ok = c.min_det_J > 0.0;
   const bool rollouts_ok = reached == n;

@@ -176,6 +176,11 @@ struct Certificate {
   int stuck_rollouts = 0;                 // f undefined on the way (fold)
   int diverged_rollouts = 0;
   Eigen::VectorXd worst_rollout_start;    // non-reaching start farthest from x* at the end (empty if none)
+  // End points (d x n, grid order) of the rollouts that did not reach the
+  // goal and ended at a finite point: where a stuck rollout met a fold, or a
+  // spurious attractor. Barrier refinement puts the barrier there. Not in
+  // ToJson (the counts and the worst start are).
+  Eigen::MatrixXd failed_rollout_ends;
   double worst_rollout_end_distance = 0.0;
   int grid_points = 0;
   Eigen::VectorXd box_lower, box_upper;   // the enlarged box

@@ -92,11 +92,13 @@ void AddFitCommand(CLI::App& app) {
       {"value_weight", "weight of |V|^2 at the collocation points (relative to the data)"},
       {"barrier_weight", "weight of the det J barrier at the collocation points (lm, adam)"},
       {"det_floor", "the barrier keeps det J above this"},
+      {"barrier_schedule",
+       "on_demand (the barrier joins only when the unconstrained fit fails the check) | "
+       "from_start"},
       {"barrier_rounds",
-       "refinement rounds: add the check-grid points below det_floor to the barrier and refit"},
+       "refinement rounds: while det J <= 0 on the check grid or a rollout fails, add the "
+       "check points below det_floor and the failed rollouts' ends to the barrier and refit"},
       {"barrier_check_points", "refinement check grid points per coordinate (collocation box)"},
-      {"barrier_layout",
-       "the barrier acts at the collocation layout's points from the first fit (true | false)"},
       {"steps_rule", "fixed (K = steps) | bound (smallest K the analytic step bound certifies)"},
       {"max_steps", "largest K the bound rule may choose"},
       {"certify", "certify the fitted model (true | false)"},

@@ -150,8 +150,9 @@ const std::map<std::string, KeyHandler>& Handlers() {
       {"barrier_check_points",
        {[](C& c, S k, S v) { c.barrier_check_points = static_cast<int>(ParseInteger(k, v, 2)); },
         [](const C& c) { return std::to_string(c.barrier_check_points); }}},
-      {"barrier_layout", {[](C& c, S k, S v) { c.barrier_layout = ParseBool(k, v); },
-                          [](const C& c) { return std::string(c.barrier_layout ? "true" : "false"); }}},
+      {"barrier_schedule",
+       {[](C& c, S k, S v) { c.barrier_schedule = ParseChoice(k, v, {"on_demand", "from_start"}); },
+        [](const C& c) { return c.barrier_schedule; }}},
       {"steps_rule", {[](C& c, S k, S v) { c.steps_rule = ParseChoice(k, v, {"fixed", "bound"}); },
                       [](const C& c) { return c.steps_rule; }}},
       {"max_steps", {[](C& c, S k, S v) { c.max_steps = static_cast<int>(ParseInteger(k, v, 1)); },
@@ -249,9 +250,15 @@ void FitConfig::Validate() const {
     throw InputError("steps_rule = bound refits the field, which the ridge closed form (one "
                      "Euler step) cannot do: use solver = lm or adam");
   }
-  if (collocation.HasBarrier() && !barrier_layout && barrier_rounds == 0 && solver != "ridge") {
-    throw InputError("barrier_layout = false with barrier_rounds = 0 gives the barrier no "
-                     "points: set barrier_rounds > 0, barrier_layout = true or barrier_weight = 0");
+  if (barrier_schedule != "on_demand" && barrier_schedule != "from_start") {
+    throw InputError("key 'barrier_schedule': '" + barrier_schedule +
+                     "' is not one of on_demand, from_start");
+  }
+  if (collocation.HasBarrier() && barrier_schedule == "on_demand" && barrier_rounds == 0 &&
+      solver != "ridge") {
+    throw InputError("barrier_schedule = on_demand with barrier_rounds = 0 never applies the "
+                     "barrier: set barrier_rounds > 0, barrier_schedule = from_start or "
+                     "barrier_weight = 0");
   }
   if (learn_a && loss == "trajectory") {
     throw InputError("learn_a is not supported with loss = trajectory");

@@ -62,18 +62,23 @@ struct FitConfig {
     defaults.det_floor = 0.01;
     return defaults;
   }();
-  // Barrier refinement: the barrier sees only its points, and the map can
-  // fold between them. After the fit, each of up to barrier_rounds rounds
-  // evaluates det J on a barrier_check_points^d grid of the collocation box,
-  // adds the check points below det_floor to the barrier's points and refits
-  // from the result; it stops when no check point is below the floor, and
-  // undoes a refit that lowered the check grid's min det J.
-  // barrier_layout = false keeps the barrier off the layout's points, so the
-  // first fit is unconstrained and the barrier acts only where it was found
-  // needed.
+  // When the barrier acts, and barrier refinement. on_demand: the first fit
+  // is unconstrained; the barrier joins only if that fit fails the check
+  // below, so a fit that needs no barrier pays nothing for it (on LASA Snake
+  // and Spoon, unconstrained fits that were already `checked`, the barrier
+  // from the start doubled the RMSE). from_start: the barrier acts in the
+  // first fit. Either way the barrier then sees only its points and the map
+  // can fold between them, so up to barrier_rounds rounds check the fit: det
+  // J on a barrier_check_points^d grid of the collocation box, and the
+  // certificate's rollouts. A fit passes when min det J > 0 on that grid
+  // and the certificate is not violated. Otherwise the check points below
+  // det_floor and the end points of the rollouts that did not reach the goal
+  // join the barrier (on the layout's points too), and the model is refitted
+  // from where it is; a refit that leaves more failures (check points with
+  // det J <= 0 plus failed rollouts) is undone and ends refinement.
+  std::string barrier_schedule = "on_demand";  // on_demand | from_start
   int barrier_rounds = 3;
   int barrier_check_points = 81;
-  bool barrier_layout = true;
   // fixed: K = steps. bound: after the fit, the smallest K <= max_steps whose
   // analytic step bound certifies the map (euler, rk4), refitting from the
   // result while it grows.

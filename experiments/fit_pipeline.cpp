@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <optional>
 #include <tuple>
 #include <vector>
 
@@ -92,7 +93,6 @@ SolverSummary SolveFromCurrent(const FitConfig& config, const DemonstrationSet& 
   problem_options.tikhonov = config.tikhonov;
   problem_options.collocation = config.collocation;
   problem_options.collocation.seed = config.seed;
-  problem_options.barrier_on_layout = config.barrier_layout;
   problem_options.extra_barrier_points = extra_barrier_points;
   const DemonstrationFitProblem problem(demos, *model->field, *flow, model->latent,
                                         problem_options);
@@ -142,75 +142,115 @@ void ApplyStepsRule(const FitConfig& config, const DemonstrationSet& demos, FitO
   outcome->steps_rule_log = log;
 }
 
+
+// One check of barrier refinement: det J on the check grid and the
+// certificate's rollouts.
+struct RefinementCheck {
+  double min_det = 0.0;                    // on the check grid (NaN counts as -inf)
+  std::vector<std::pair<double, int>> below_floor;  // (det J, check point), lowest first
+  int folded = 0;                          // check points with det J <= 0
+  Certificate certificate;
+
+  int Failures() const {
+    return folded + certificate.grid_points -
+           static_cast<int>(std::lround(certificate.fraction_reaching_goal * certificate.grid_points));
+  }
+  bool Passes() const { return min_det > 0.0 && certificate.verdict != "violated"; }
+};
+
+// Greedy thinning in order: a point is kept unless it lies within radius of
+// one kept before it (the rollouts that get stuck on one fold end together).
+Eigen::MatrixXd ThinPoints(const Eigen::MatrixXd& points, double radius, int max_points) {
+  std::vector<Eigen::Index> kept;
+  for (Eigen::Index p = 0; p < points.cols() && static_cast<int>(kept.size()) < max_points; ++p) {
+    bool near = false;
+    for (Eigen::Index k : kept) near = near || (points.col(p) - points.col(k)).norm() <= radius;
+    if (!near) kept.push_back(p);
+  }
+  Eigen::MatrixXd thinned(points.rows(), static_cast<Eigen::Index>(kept.size()));
+  for (size_t i = 0; i < kept.size(); ++i) thinned.col(static_cast<Eigen::Index>(i)) = points.col(kept[i]);
+  return thinned;
+}
+
 }  // namespace
 
-// The barrier only sees its points; a map pushed above det_floor there can
-// still fold between them. Each round checks det J on a finer grid of the
-// same box (its 81 x 81 default contains the certificate's 41 x 41 grid),
-// adds the check points below the floor, lowest first and at most
-// kMaxPointsPerRound, and refits from the current parameters. A refit can
-// also fold the map where the barrier has no points (measured on LASA
-// CShape: min det J on the check grid from +0.005 to -0.16), so a round is
-// kept only if the check grid's min det J did not fall; otherwise the
-// parameters before it are restored and refinement stops.
+// Why a check both ways: the barrier only sees its points, and a map pushed
+// above det_floor there can still fold between them (the check grid, 81 x 81
+// by default, contains the certificate's 41 x 41 grid); and a map with
+// det J > 0 on every grid point can still fold between them or off the box,
+// where the certificate's rollouts get stuck (LASA Leaf_2, Sine, Sshape). A
+// stuck rollout ends at the fold, so its end point is where the barrier must
+// act. A refit can also fold the map where the barrier has no points
+// (measured on LASA CShape: min det J on the check grid from +0.005 to
+// -0.16), so a round that leaves more failures is undone.
 void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOutcome* outcome) {
   constexpr int kMaxPointsPerRound = 256;
   Model& model = outcome->model;
   const int d = demos.Dim();
-  CollocationOptions check = config.collocation;
-  check.layout = "grid";
-  check.points_per_dim = config.barrier_check_points;
-  const Eigen::MatrixXd points = CollocationPoints(d, check);
+  CollocationOptions grid = config.collocation;
+  grid.layout = "grid";
+  grid.points_per_dim = config.barrier_check_points;
+  const Eigen::MatrixXd points = CollocationPoints(d, grid);
+  const double spacing = config.collocation.box_scale / (config.barrier_check_points - 1);
   const std::unique_ptr<Flow> flow = MakeFlow(model.flow, config.threads);
-  // min det J on the check grid, and the points below the floor (lowest
-  // first; a NaN det J counts as -inf).
-  auto check_grid = [&](std::vector<std::pair<double, int>>* below) {
+  CertificateOptions certificate_options;
+  certificate_options.resolution = config.certify_resolution;
+  certificate_options.threads = config.threads;
+  auto check = [&] {
+    RefinementCheck result;
     FlowOutputs out;
     flow->Evaluate(*model.field, points, FlowRequest{}, &out);
-    below->clear();
-    double min_det = std::numeric_limits<double>::infinity();
+    result.min_det = std::numeric_limits<double>::infinity();
     for (int k = 0; k < points.cols(); ++k) {
       const double det = Eigen::Map<const Eigen::MatrixXd>(out.J.col(k).data(), d, d).determinant();
       const double value = std::isnan(det) ? -std::numeric_limits<double>::infinity() : det;
-      min_det = std::min(min_det, value);
-      if (!(value >= config.collocation.det_floor)) below->push_back({value, k});
+      result.min_det = std::min(result.min_det, value);
+      if (!(value > 0.0)) ++result.folded;
+      if (!(value >= config.collocation.det_floor)) result.below_floor.push_back({value, k});
     }
-    std::sort(below->begin(), below->end(), [](const auto& a, const auto& b) {
+    std::sort(result.below_floor.begin(), result.below_floor.end(), [](const auto& a, const auto& b) {
       return std::tie(a.first, a.second) < std::tie(b.first, b.second);
     });
-    return min_det;
+    result.certificate = CertifyModel(model, certificate_options);
+    return result;
   };
   nlohmann::json log = nlohmann::json::array();
   Eigen::MatrixXd& added = outcome->barrier_points_added;
-  std::vector<std::pair<double, int>> below;
-  double min_det = check_grid(&below);
+  RefinementCheck current = check();
   for (int round = 1;; ++round) {
     nlohmann::json entry = {{"round", round},
                             {"check_points", points.cols()},
-                            {"below_floor", below.size()},
-                            {"min_det_J", min_det}};
-    if (below.empty() || round > config.barrier_rounds) {
+                            {"below_floor", current.below_floor.size()},
+                            {"min_det_J", current.min_det},
+                            {"failed_rollouts", current.certificate.failed_rollout_ends.cols()},
+                            {"verdict", current.certificate.verdict}};
+    if (current.Passes() || round > config.barrier_rounds) {
       log.push_back(entry);
       break;
     }
-    below.resize(std::min<size_t>(below.size(), kMaxPointsPerRound));
+    const int n_grid = std::min<int>(static_cast<int>(current.below_floor.size()), kMaxPointsPerRound);
+    const Eigen::MatrixXd rollout_ends =
+        ThinPoints(current.certificate.failed_rollout_ends, 0.5 * spacing, kMaxPointsPerRound);
     const Eigen::Index old_count = added.cols();
-    added.conservativeResize(d, old_count + static_cast<Eigen::Index>(below.size()));
-    for (size_t i = 0; i < below.size(); ++i) added.col(old_count + i) = points.col(below[i].second);
-    entry["added"] = below.size();
+    added.conservativeResize(d, old_count + n_grid + rollout_ends.cols());
+    for (int i = 0; i < n_grid; ++i) added.col(old_count + i) = points.col(current.below_floor[i].second);
+    added.rightCols(rollout_ends.cols()) = rollout_ends;
+    entry["added"] = n_grid + rollout_ends.cols();
     const Eigen::VectorXd field_before = model.field->Parameters();
     const Eigen::VectorXd latent_before = model.latent.Parameters();
     const SolverSummary summary_before = outcome->summary;
     outcome->summary = SolveFromCurrent(config, demos, added, &model);
     entry["final_cost"] = outcome->summary.final_cost;
     entry["solver_seconds"] = outcome->summary.wall_time_seconds;
-    const double previous_min_det = min_det;
-    if (outcome->summary.IsSolutionUsable()) min_det = check_grid(&below);
-    if (!outcome->summary.IsSolutionUsable() || !(min_det >= previous_min_det)) {
-      entry["rejected"] = outcome->summary.IsSolutionUsable()
-                              ? "the refit lowered min det J on the check grid to " +
-                                    std::to_string(min_det) + "; the round's parameters were discarded"
-                              : "the refit failed: " + outcome->summary.BriefReport();
+    std::optional<RefinementCheck> next;
+    if (outcome->summary.IsSolutionUsable()) next = check();
+    if (!next || next->Failures() > current.Failures() ||
+        (next->Failures() == current.Failures() && !(next->min_det >= current.min_det))) {
+      entry["rejected"] =
+          next ? "the refit left " + std::to_string(next->Failures()) + " failures (min det J " +
+                     std::to_string(next->min_det) + ") against " +
+                     std::to_string(current.Failures()) + "; the round's parameters were discarded"
+               : "the refit failed: " + outcome->summary.BriefReport();
       model.field->SetParameters(field_before);
       model.latent.SetParameters(latent_before);
       outcome->summary = summary_before;
@@ -218,9 +258,12 @@ void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOu
       log.push_back(entry);
       break;
     }
+    current = std::move(*next);
     log.push_back(entry);
   }
   outcome->barrier_refinement_log = log;
+  outcome->certificate = std::move(current.certificate);
+  outcome->certificate_options = certificate_options;
 }
 
 std::unique_ptr<VectorField> MakeField(const FitConfig& config, const DemonstrationSet& demos) {
@@ -281,12 +324,17 @@ FitOutcome RunFit(const FitConfig& config) {
     }
     model.field->SetParameters(start_model.field->Parameters());
   }
-  outcome.summary = SolveFromCurrent(config, demos, outcome.barrier_points_added, &model);
-  if (config.solver != "ridge" && config.collocation.HasBarrier() && config.barrier_rounds > 0 &&
-      outcome.summary.IsSolutionUsable()) {
+  const bool barrier = config.solver != "ridge" && config.collocation.HasBarrier();
+  FitConfig first_fit = config;
+  if (barrier && config.barrier_schedule == "on_demand") first_fit.collocation.barrier_weight = 0.0;
+  outcome.summary = SolveFromCurrent(first_fit, demos, outcome.barrier_points_added, &model);
+  if (barrier && config.barrier_rounds > 0 && outcome.summary.IsSolutionUsable()) {
     RefineBarrier(config, demos, &outcome);
   }
-  if (config.steps_rule == "bound") ApplyStepsRule(config, demos, &outcome);
+  if (config.steps_rule == "bound") {
+    ApplyStepsRule(config, demos, &outcome);
+    outcome.certificate.reset();  // of the model before the rule
+  }
   outcome.total_seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 
@@ -306,13 +354,17 @@ FitOutcome RunFit(const FitConfig& config) {
     model.provenance["steps_rule"] = {{"message", outcome.steps_rule_message},
                                       {"log", outcome.steps_rule_log}};
   }
-  if (config.certify && outcome.summary.IsSolutionUsable()) {
-    CertificateOptions certificate_options;
-    certificate_options.resolution = config.certify_resolution;
-    certificate_options.threads = config.threads;
-    outcome.certificate = CertifyModel(model, certificate_options);
+  if (!config.certify || !outcome.summary.IsSolutionUsable()) {
+    outcome.certificate.reset();
+  } else {
+    // Barrier refinement's last check is the certificate of the final model.
+    if (!outcome.certificate) {
+      outcome.certificate_options.resolution = config.certify_resolution;
+      outcome.certificate_options.threads = config.threads;
+      outcome.certificate = CertifyModel(model, outcome.certificate_options);
+    }
     model.provenance["certificate"] = ToJson(*outcome.certificate);
-    model.provenance["certificate"]["options"] = ToJson(certificate_options);
+    model.provenance["certificate"]["options"] = ToJson(outcome.certificate_options);
   }
   RecordRun(&model.provenance);
   return outcome;

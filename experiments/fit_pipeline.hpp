@@ -13,9 +13,11 @@
 //   4. the solver on the configured loss (DemonstrationFitProblem) with the
 //      off-data regularisation, unless the solver is ridge itself (whose
 //      normal equations take the smoothness term but not the barrier);
+//      with barrier_schedule = on_demand (default) without the barrier;
 //   5. barrier refinement (barrier_rounds > 0, lm and adam with a barrier):
-//      det J on a finer check grid, the points below det_floor join the
-//      barrier, refit; up to barrier_rounds times;
+//      while det J <= 0 on a finer check grid or the certificate is
+//      violated, the check points below det_floor and the failed rollouts'
+//      end points join the barrier, refit; up to barrier_rounds times;
 //   6. steps_rule = bound: K raised to the smallest certified by the step
 //      bound, refitting (up to 3 times);
 //   7. certify = true: the certificate of the model (CertifyModel), also
@@ -40,15 +42,17 @@ struct FitOutcome {
   SolverSummary summary;                    // the configured solver
   double total_seconds = 0.0;               // data loading to fitted model
   // The fitted model's stability certificate (config key certify, default
-  // true; empty when off).
+  // true; empty when off), with the options it was computed with.
   std::optional<Certificate> certificate;
+  CertificateOptions certificate_options;
   // steps_rule = bound: what the rule did, and K with the smallest
   // certified K per round.
   std::string steps_rule_message;
   nlohmann::json steps_rule_log;
   // Barrier refinement (barrier_rounds): the points it added to the
   // barrier (d x n), and per round the check grid's points below det_floor,
-  // its min det J, and the refit.
+  // its min det J, the certificate's failed rollouts and verdict, and the
+  // refit.
   Eigen::MatrixXd barrier_points_added;
   nlohmann::json barrier_refinement_log;
 };
@@ -56,7 +60,9 @@ struct FitOutcome {
 std::unique_ptr<VectorField> MakeField(const FitConfig& config, const DemonstrationSet& demos);
 
 // Barrier refinement (step 5) on outcome->model, fitted to demos: adds to
-// outcome->barrier_points_added, refits, fills barrier_refinement_log.
+// outcome->barrier_points_added, refits, fills barrier_refinement_log, and
+// leaves the final model's certificate (config.certify_resolution) in
+// outcome->certificate.
 void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOutcome* outcome);
 
 // Throws InputError for bad configs or data. A solver that fails is not an

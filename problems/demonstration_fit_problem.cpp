@@ -106,9 +106,8 @@ DemonstrationFitProblem::DemonstrationFitProblem(const DemonstrationSet& demonst
       throw InputError("extra barrier points have " + std::to_string(extra.rows()) +
                        " rows; the state dimension is " + std::to_string(field.Dim()));
     }
-    const int n_layout = options.barrier_on_layout ? n_collocation : 0;
-    barrier_points_.resize(field.Dim(), n_layout + extra.cols());
-    barrier_points_.leftCols(n_layout) = collocation_points_.leftCols(n_layout);
+    barrier_points_.resize(field.Dim(), n_collocation + extra.cols());
+    barrier_points_.leftCols(n_collocation) = collocation_points_;
     barrier_points_.rightCols(extra.cols()) = extra;
     const int n_barrier = static_cast<int>(barrier_points_.cols());
     for (int begin = 0; begin < n_barrier; begin += options.points_per_block) {

@@ -41,7 +41,7 @@
 // Off-data regularisation (problems/collocation.hpp), with c = N / n:
 //   smoothness  dv_weight c/2 sum_k |DV(s_k)|_F^2 + v_weight c/2 sum_k |V(s_k)|^2
 //   barrier     barrier_weight c/2 sum_k max(0, det_floor - det J(s_k))^2
-// (the barrier's s_k: the layout's points and/or extra ones, see
+// (the barrier's s_k: the layout's points and extra ones, see
 // DemonstrationFitOptions). For a linear field the smoothness term is quadratic in W and joins the
 // Tikhonov term in ONE block, "quadratic": with Q the collocation Gram
 // (SmoothnessGram) and tikhonov I + Q = L L^T (Cholesky; a symmetric
@@ -91,11 +91,10 @@ struct DemonstrationFitOptions {
   int points_per_block = 64;  // R1, R2
   double tikhonov = 0.0;      // weight of |theta_field|^2 / 2
   CollocationOptions collocation;  // off-data regularisation (inactive by default)
-  // The barrier's points: the collocation layout's (barrier_on_layout) and
-  // extra_barrier_points (d x n_extra, e.g. where a fitted map was found
-  // below det_floor), all with the layout's scale c = N / n. The smoothness
-  // term stays on the layout.
-  bool barrier_on_layout = true;
+  // The barrier's points: the collocation layout's and extra_barrier_points
+  // (d x n_extra, e.g. where a fitted map was found below det_floor), all
+  // with the layout's scale c = N / n. The smoothness term stays on the
+  // layout.
   Eigen::MatrixXd extra_barrier_points;
 };
 

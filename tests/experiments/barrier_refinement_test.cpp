@@ -1,8 +1,8 @@
-// Barrier refinement (RefineBarrier): a fit whose barrier has no points of
-// its own (barrier_layout = false) keeps the fold of tests/support/
-// folding_case.hpp; refinement finds the fold on its check grid, puts the
-// barrier there, and the refitted map no longer folds. A refit that folds
-// the map is undone.
+// Barrier refinement (RefineBarrier): a fit that folds (the fold of
+// tests/support/folding_case.hpp) is found on the check grid, the barrier
+// is put there and on the layout, and the refitted map no longer folds. A
+// refit that folds the map more is undone. With barrier_schedule =
+// on_demand a fit that passes the check is the unconstrained fit.
 #include <gtest/gtest.h>
 
 #include <Eigen/Core>
@@ -27,8 +27,8 @@ FitConfig RefinementConfig() {
   config.iterations = 100;
   config.threads = 1;
   config.tikhonov = 0.0;  // which alone would shrink the folding weight
-  config.barrier_layout = false;
   config.barrier_check_points = 31;
+  config.certify_resolution = 11;
   config.collocation.barrier_weight = 10.0;
   config.collocation.det_floor = 0.1;
   return config;
@@ -43,6 +43,7 @@ FitOutcome FoldedOutcome(const FoldingCase& c) {
   outcome.model.latent = LatentDynamics(kDim);
   outcome.model.goal = Eigen::VectorXd::Zero(kDim);
   outcome.demonstrations = FoldedModelData(c);
+  outcome.model.normalisation = outcome.demonstrations.normalisation;
   return outcome;
 }
 
@@ -61,7 +62,8 @@ TEST(BarrierRefinementTest, FindsTheFoldOnItsCheckGridAndRemovesIt) {
   // every check point below the floor.
   EXPECT_LT(log[0]["min_det_J"].get<double>(), 0.0);
   EXPECT_GT(log[0]["below_floor"].get<int>(), 0);
-  EXPECT_EQ(log[0]["added"], log[0]["below_floor"]);
+  EXPECT_GE(log[0]["added"].get<int>(), log[0]["below_floor"].get<int>());
+  EXPECT_EQ(log[0]["verdict"], "violated");
   // Every round was kept (each raised min det J on the check grid); the
   // last entry is a check without a refit.
   for (const auto& entry : log) EXPECT_FALSE(entry.contains("rejected")) << log.dump();
@@ -78,21 +80,27 @@ TEST(BarrierRefinementTest, FindsTheFoldOnItsCheckGridAndRemovesIt) {
   const double min_det = MinDetJ(*outcome.model.field, c.flow, 1.5, 61);
   EXPECT_GT(min_det, 0.0) << log.dump();
   EXPECT_TRUE(outcome.summary.IsSolutionUsable()) << outcome.summary.BriefReport();
+  // The last check's certificate is the final model's.
+  ASSERT_TRUE(outcome.certificate.has_value());
+  EXPECT_NE(outcome.certificate->verdict, "violated") << outcome.certificate->VerdictLine();
+  EXPECT_EQ(outcome.certificate->grid_points, 11 * 11);
 }
 
-TEST(BarrierRefinementTest, ARefitThatFoldsTheMapIsUndone) {
+TEST(BarrierRefinementTest, ARefitThatFoldsTheMapFurtherIsUndone) {
   // Data from the folding map; the model starts from the same fold at
-  // 0.19 of its strength (unfolded, but below the floor near the corner),
-  // and a barrier too weak to matter lets the refit follow the data into
-  // the fold: the round must be rejected and the start restored.
+  // kStartScale of its strength (folded less), and a barrier too weak to
+  // matter lets the refit follow the data into the full fold: the round
+  // must be rejected and the start restored.
+  constexpr double kStartScale = 0.6;
   FoldingCase c;
   c.field.SetParameters(c.FoldingParameters());
   const DemonstrationSet demos = FoldedModelData(c);
-  c.field.SetParameters(0.19 * c.FoldingParameters());
+  const double full_min_det = MinDetJ(c.field, c.flow, 1.5, 31);
+  c.field.SetParameters(kStartScale * c.FoldingParameters());
   const double start_min_det = MinDetJ(c.field, c.flow, 1.5, 31);
+  ASSERT_LT(start_min_det, 0.0);
+  ASSERT_GT(start_min_det, full_min_det);
   FitConfig config = RefinementConfig();
-  ASSERT_GT(start_min_det, 0.0);
-  ASSERT_LT(start_min_det, config.collocation.det_floor);
   config.collocation.barrier_weight = 1e-12;
   FitOutcome outcome = FoldedOutcome(c);
   outcome.demonstrations = demos;
@@ -104,6 +112,8 @@ TEST(BarrierRefinementTest, ARefitThatFoldsTheMapIsUndone) {
   EXPECT_TRUE(log[0].contains("rejected")) << log.dump();
   EXPECT_EQ(outcome.model.field->Parameters(), before);
   EXPECT_EQ(outcome.barrier_points_added.cols(), 0);
+  ASSERT_TRUE(outcome.certificate.has_value());
+  EXPECT_EQ(outcome.certificate->verdict, "violated");  // of the restored start
 }
 
 TEST(BarrierRefinementTest, ACleanMapIsLeftAlone) {
@@ -117,12 +127,43 @@ TEST(BarrierRefinementTest, ACleanMapIsLeftAlone) {
   EXPECT_EQ(outcome.model.field->Parameters(), before);  // no refit
 }
 
-TEST(BarrierRefinementTest, ABarrierWithoutPointsIsAConfigError) {
+TEST(BarrierRefinementTest, OnDemandWithoutRoundsIsAConfigError) {
   FitConfig config = RefinementConfig();
   config.barrier_rounds = 0;
   EXPECT_THROW(config.Validate(), InputError);
-  config.barrier_layout = true;
+  config.barrier_schedule = "from_start";
   EXPECT_NO_THROW(config.Validate());
+  config.barrier_schedule = "sometimes";
+  EXPECT_THROW(config.Validate(), InputError);
+}
+
+TEST(BarrierRefinementTest, OnDemandAFitThatPassesTheCheckIsTheUnconstrainedFit) {
+  FitConfig config;
+  config.shape = "synthetic";
+  config.features = 100;
+  config.width = 10.0;
+  config.iterations = 5;
+  config.threads = 2;
+  config.barrier_check_points = 21;
+  config.certify_resolution = 11;
+  // A floor above det J everywhere, so that the barrier is active wherever
+  // it is applied: from the start it changes the fit.
+  config.collocation.det_floor = 100.0;
+  FitConfig unconstrained = config;
+  unconstrained.collocation.barrier_weight = 0.0;
+  FitConfig from_start = config;
+  from_start.barrier_schedule = "from_start";
+
+  const FitOutcome on_demand_fit = RunFit(config);
+  const FitOutcome unconstrained_fit = RunFit(unconstrained);
+  ASSERT_TRUE(on_demand_fit.summary.IsSolutionUsable()) << on_demand_fit.summary.BriefReport();
+  const nlohmann::json& log = on_demand_fit.barrier_refinement_log;
+  ASSERT_EQ(log.size(), 1u) << log.dump();
+  EXPECT_NE(log[0]["verdict"], "violated") << log.dump();
+  EXPECT_GT(log[0]["min_det_J"].get<double>(), 0.0);
+  EXPECT_FALSE(log[0].contains("added"));
+  EXPECT_EQ(on_demand_fit.model.field->Parameters(), unconstrained_fit.model.field->Parameters());
+  EXPECT_NE(RunFit(from_start).model.field->Parameters(), unconstrained_fit.model.field->Parameters());
 }
 
 }  // namespace
