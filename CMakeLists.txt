@@ -4,6 +4,9 @@ project(diffeoflow VERSION 0.1.0 LANGUAGES C CXX)
 
 option(DIFFEOFLOW_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(DIFFEOFLOW_BUILD_BENCHMARKS "Build the Google Benchmark suites" ON)
+# Off: results are the same bits on every x86-64 CPU. On: faster kernels
+# whose last bits depend on the CPU (integrators/simd_clones.hpp).
+option(DIFFEOFLOW_FMA "Let the SIMD kernels fuse multiply-adds (x86-64-v3/v4 clones)" OFF)
 set(DIFFEOFLOW_TEST_DATA "${CMAKE_SOURCE_DIR}/../shared/lasa" CACHE PATH
     "Folder with the LASA .mat files that the tests read (never committed)")
 
@@ -43,6 +46,9 @@ add_library(diffeoflow_options INTERFACE)
 target_compile_options(diffeoflow_options INTERFACE -Wall -Wextra -Wno-restrict)
 target_include_directories(diffeoflow_options INTERFACE ${CMAKE_SOURCE_DIR} ${DIFFEOFLOW_GENERATED_DIR})
 target_compile_definitions(diffeoflow_options INTERFACE DIFFEOFLOW_VERSION="${PROJECT_VERSION}")
+if(DIFFEOFLOW_FMA)
+  target_compile_definitions(diffeoflow_options INTERFACE DIFFEOFLOW_FMA)
+endif()
 
 # Dependencies point one way: experiments -> solvers -> problems -> integrators.
 add_subdirectory(integrators)

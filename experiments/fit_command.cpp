@@ -57,7 +57,7 @@ void AddFitCommand(CLI::App& app) {
   CLI::App* command = app.add_subcommand(
       "fit",
       "Fit a stable system to one shape and write the model file. Every key can be given as a "
-      "flag or in --config FILE.toml (flags win). Defaults: RFF, RK4 K = 4, velocity loss, LM from "
+      "flag or in --config FILE.toml (flags win). Defaults: RFF, RK4 K = 8, velocity loss, LM from "
       "the ridge warm start, off-data regularisation on the 3x box. The fit ends with the model's "
       "stability certificate (as `diffeoflow certify` prints it); a model whose certificate is "
       "violated is not written and the command exits non-zero, unless --allow-unstable.");

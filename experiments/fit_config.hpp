@@ -5,7 +5,7 @@
 // One parser serves both: values arrive as text (TOML scalars and arrays are
 // rendered to text first) and SetKey checks them, so a bad value or an
 // unknown key is the same error wherever it came from, naming the key (and
-// the file). Defaults are the most accurate measured choice (RFF, RK4 K = 4,
+// the file). Defaults are the most accurate measured choice (RFF, RK4 K = 8,
 // velocity loss, LM from ridge) with the det J barrier on the enlarged box;
 // every fit is certified (`certify`), and `diffeoflow fit` refuses to write
 // a model whose certificate is violated.
@@ -37,7 +37,11 @@ struct FitConfig {
 
   // Flow.
   std::string integrator = "rk4";       // euler | rk4 | cvodes
-  int steps = 4;
+  // K = 8, not the seed's 4: an RK4 step of h = T/4 = 0.5 on a field with
+  // Lip(V) ~ 50 is far from the flow (which never folds), and on the 10 LASA
+  // shapes whose unconstrained K = 4 LM fits fold, K = 8 unfolded 9 and
+  // lowered their mean RMSE (results/invertibility_k8_rff_lm).
+  int steps = 8;
   double horizon = 2.0;
   double rtol = 1e-6;                   // cvodes
   double atol = 1e-9;                   // cvodes
@@ -72,12 +76,13 @@ struct FitConfig {
   // J on a barrier_check_points^d grid of the collocation box, and the
   // certificate's rollouts. A fit passes when min det J > 0 on that grid
   // and the certificate is not violated. Otherwise the check points below
-  // det_floor and the end points of the rollouts that did not reach the goal
-  // join the barrier (on the layout's points too), and the model is refitted
+  // det_floor and patches around the end points of the rollouts that did
+  // not reach the goal join the barrier (on the layout's points too), and
+  // the model is refitted
   // from where it is; a refit that leaves more failures (check points with
   // det J <= 0 plus failed rollouts) is undone and ends refinement.
   std::string barrier_schedule = "on_demand";  // on_demand | from_start
-  int barrier_rounds = 3;
+  int barrier_rounds = 6;  // LASA PShape at K = 4 needed 5
   int barrier_check_points = 81;
   // fixed: K = steps. bound: after the fit, the smallest K <= max_steps whose
   // analytic step bound certifies the map (euler, rk4), refitting from the

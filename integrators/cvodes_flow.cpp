@@ -1,7 +1,6 @@
-// Elementwise kernels below are cloned for AVX2/AVX-512; without FMA
-// contraction every clone gives the same bits (results are independent of
-// the machine the program runs on, as in problems/fast_sincos.cpp).
-#pragma GCC optimize("fp-contract=off")
+// First: the SIMD clones and whether they fuse multiply-adds
+// (integrators/simd_clones.hpp).
+#include "integrators/simd_clones.hpp"
 #include "integrators/cvodes_flow.hpp"
 
 #include <cvodes/cvodes.h>
@@ -148,32 +147,31 @@ namespace fast_ops {
 inline double* Data(N_Vector v) { return NV_DATA_S(v); }
 inline sunindextype Length(N_Vector v) { return NV_LENGTH_S(v); }
 
-// The kernels. Elementwise, with fp-contract off (top of file): every clone
-// rounds identically, and a == 1 or b == 1 gives the same bits as the serial
-// versions' special cases (multiplication by +-1 is exact).
-#define DIFFEOFLOW_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+// The kernels. Elementwise; without FMA (the default, simd_clones.hpp) every
+// clone rounds identically, and a == 1 or b == 1 gives the same bits as the
+// serial versions' special cases (multiplication by +-1 is exact).
 
-DIFFEOFLOW_CLONES
+DIFFEOFLOW_SIMD_CLONES
 void Axpby(sunindextype n, double a, const double* x, double b, const double* y, double* z) {
   for (sunindextype i = 0; i < n; ++i) z[i] = a * x[i] + b * y[i];
 }
 
-DIFFEOFLOW_CLONES
+DIFFEOFLOW_SIMD_CLONES
 void Axpy(sunindextype n, double a, const double* x, const double* y, double* z) {
   for (sunindextype i = 0; i < n; ++i) z[i] = a * x[i] + y[i];
 }
 
-DIFFEOFLOW_CLONES
+DIFFEOFLOW_SIMD_CLONES
 void Ax(sunindextype n, double a, const double* x, double* z) {
   for (sunindextype i = 0; i < n; ++i) z[i] = a * x[i];
 }
 
-DIFFEOFLOW_CLONES
+DIFFEOFLOW_SIMD_CLONES
 void XTimesY(sunindextype n, const double* x, const double* y, double* z) {
   for (sunindextype i = 0; i < n; ++i) z[i] = x[i] * y[i];
 }
 
-DIFFEOFLOW_CLONES
+DIFFEOFLOW_SIMD_CLONES
 double SumOfWeightedSquares(sunindextype n, const double* x, const double* w) {
   double sum = 0.0;
   for (sunindextype i = 0; i < n; ++i) {
@@ -183,7 +181,7 @@ double SumOfWeightedSquares(sunindextype n, const double* x, const double* w) {
   return sum;
 }
 
-#undef DIFFEOFLOW_CLONES
+#undef DIFFEOFLOW_SIMD_CLONES
 
 void LinearSum(sunrealtype a, N_Vector x, sunrealtype b, N_Vector y, N_Vector z) {
   if (b == 1.0) {

@@ -1,6 +1,6 @@
-// Contraction into FMA would change the rounding between the clones (the
-// avx512f target enables FMA): keep every multiply and add separate.
-#pragma GCC optimize("fp-contract=off")
+// First: the SIMD clones and whether they fuse multiply-adds
+// (integrators/simd_clones.hpp).
+#include "integrators/simd_clones.hpp"
 
 #include "problems/fast_sincos.hpp"
 
@@ -13,14 +13,16 @@
 namespace diffeoflow {
 
 // The AVX2 and AVX-512 clones widen the vectors on CPUs that have them;
-// with fp-contract off (above) no FMA is formed, so all clones round
-// identically.
-__attribute__((target_clones("avx512f", "avx2", "default")))
+// without FMA (the default build) all clones round identically. The scalar
+// entry point has the same clones, so that it matches the array version
+// bit for bit in the DIFFEOFLOW_FMA build too.
+DIFFEOFLOW_SIMD_CLONES
 void FastSinCos(const double* __restrict u, double* __restrict sin_u,
                 double* __restrict cos_u, int n) {
   for (int i = 0; i < n; ++i) fast_sincos_detail::SinCosKernel(u[i], sin_u[i], cos_u[i]);
 }
 
+DIFFEOFLOW_SIMD_CLONES
 void FastSinCos(double u, double* sin_u, double* cos_u) {
   fast_sincos_detail::SinCosKernel(u, *sin_u, *cos_u);
 }

@@ -2,7 +2,7 @@
 // Branch-free sine and cosine of a double array, written so that GCC
 // auto-vectorises it (SSE2 by default; AVX2 and AVX-512 clones are picked at
 // load time on CPUs that have them, with bit-identical results because no
-// FMA is formed: fast_sincos.cpp compiles with fp-contract off).
+// FMA is formed; integrators/simd_clones.hpp has the opt-in FMA build).
 //
 // Method (Cephes sin.c / cos.c, S. L. Moshier, restructured without branches):
 //   q  = round(u * 2/pi)                       (magic-number rounding, 2^52 + 2^51)
@@ -44,9 +44,9 @@ void FastSinCos(const double* u, double* sin_u, double* cos_u, int n);
 void FastSinCos(double u, double* sin_u, double* cos_u);
 
 // The kernel itself, for loops that fuse it with other work (RffField's
-// V + DV pass). A translation unit that inlines it into code compiled for an
-// FMA-capable target must turn contraction off (#pragma GCC optimize
-// ("fp-contract=off")), or its results differ from FastSinCos by an ulp.
+// V + DV pass). A translation unit that inlines it must include
+// integrators/simd_clones.hpp first and use its DIFFEOFLOW_SIMD_CLONES, or
+// its results can differ from FastSinCos by an ulp.
 namespace fast_sincos_detail {
 
 

@@ -1,6 +1,6 @@
-// The avx512f clone's target enables FMA: contraction stays off so that
-// every clone rounds identically.
-#pragma GCC optimize("fp-contract=off")
+// First: the SIMD clones and whether they fuse multiply-adds
+// (integrators/simd_clones.hpp).
+#include "integrators/simd_clones.hpp"
 
 #include "problems/feature_contraction.hpp"
 
@@ -69,7 +69,7 @@ inline __attribute__((always_inline)) void ContractGeneric(int d, int m, const d
 
 // The AVX2 and AVX-512 clones widen the lane loops; without FMA all clones
 // round identically (the lane structure fixes the summation order).
-__attribute__((target_clones("avx512f", "avx2", "default")))
+DIFFEOFLOW_SIMD_CLONES
 void ContractFeatures(int d, int m, const double* theta, const double* p, const double* q,
                       const double* X, double scale_v, double scale_dv, double* v, double* DV) {
   switch (d) {

@@ -1,7 +1,6 @@
-// The fused V + DV kernel inlines FastSinCos's kernel into AVX-512 clones,
-// whose target enables FMA: contraction must stay off so that every clone
-// rounds as FastSinCos does (fast_sincos.hpp).
-#pragma GCC optimize("fp-contract=off")
+// First: the SIMD clones and whether they fuse multiply-adds
+// (integrators/simd_clones.hpp).
+#include "integrators/simd_clones.hpp"
 
 #include "problems/rff_field.hpp"
 
@@ -34,7 +33,7 @@ double OpenUniform(std::mt19937_64& rng) {
 
 // u = alpha s + beta, column by column: contiguous axpys that vectorise
 // (AVX2 clone where available; elementwise, so both clones agree exactly).
-__attribute__((target_clones("avx512f", "avx2", "default")))
+DIFFEOFLOW_SIMD_CLONES
 void AffinePhases(int m, int d, const double* __restrict alpha, const double* __restrict beta,
                   const double* s, double* __restrict u) {
   const double s0 = s[0];
@@ -98,7 +97,7 @@ inline __attribute__((always_inline)) void FusedValueAndJacobian(
   }
 }
 
-__attribute__((target_clones("avx512f", "avx2", "default")))
+DIFFEOFLOW_SIMD_CLONES
 void FusedValueAndJacobian(int d, int num_blocks, const double* packed, const double* s,
                            double scale_v, double scale_dv, double* v, double* DV) {
   // One instantiation per (d, DV wanted): no branch inside the lane loops.

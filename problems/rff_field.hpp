@@ -34,8 +34,9 @@
 //   DV_ab = -sqrt(2/m) sum_i (W_ia sin(u_i)) alpha_ib
 // so that u, sin u, cos u never leave registers. Sums run in 8 fixed lanes
 // (lane k takes i = k mod 8) reduced in a fixed order, so every vector
-// width (SSE2, AVX2, AVX-512 clones, no FMA) gives the same bits. Other d:
-// u, FastSinCos, then ContractFeatures (feature_contraction.hpp). With D2V,
+// width (SSE2, AVX2, AVX-512 clones, no FMA in the default build) gives the
+// same bits. Other d: u, FastSinCos, then ContractFeatures
+// (feature_contraction.hpp). With D2V,
 // or in ParameterJacobian / AccumulateParameterGradient /
 // AccumulateAdjoint, the LinearField formulas run on Features().
 // Packed copy for the fused pass (rebuilt by the constructors and
