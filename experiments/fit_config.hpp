@@ -76,11 +76,12 @@ struct FitConfig {
   // J on a barrier_check_points^d grid of the collocation box, and the
   // certificate's rollouts. A fit passes when min det J > 0 on that grid
   // and the certificate is not violated. Otherwise the check points below
-  // det_floor and patches around the end points of the rollouts that did
-  // not reach the goal join the barrier (on the layout's points too), and
-  // the model is refitted
-  // from where it is; a refit that leaves more failures (check points with
-  // det J <= 0 plus failed rollouts) is undone and ends refinement.
+  // det_floor and the end points of the rollouts that did not reach the goal
+  // join the barrier (on the layout's points too), and the model is
+  // refitted from where it is; a refit that leaves more failures (check
+  // points with det J <= 0 plus failed rollouts) is undone and ends
+  // refinement. (Patches of points around those end points were tried: on
+  // LASA RShape at K = 8 they left 29 failed rollouts against 20.)
   std::string barrier_schedule = "on_demand";  // on_demand | from_start
   int barrier_rounds = 6;  // LASA PShape at K = 4 needed 5
   int barrier_check_points = 81;

@@ -172,28 +172,6 @@ Eigen::MatrixXd ThinPoints(const Eigen::MatrixXd& points, double radius, int max
   return thinned;
 }
 
-// A patch of per_dim^d points with the given step centred on each centre
-// (d x n): a stuck rollout ends at a fold that can be a sliver between check
-// points, and a barrier point at the end alone moves the fold a little way
-// instead of removing it (measured on LASA RShape, K = 8).
-Eigen::MatrixXd PatchesAround(const Eigen::MatrixXd& centres, double step, int per_dim) {
-  const int d = static_cast<int>(centres.rows());
-  int patch = 1;
-  for (int a = 0; a < d; ++a) patch *= per_dim;
-  Eigen::MatrixXd points(d, centres.cols() * patch);
-  for (Eigen::Index c = 0; c < centres.cols(); ++c) {
-    for (int p = 0; p < patch; ++p) {
-      int index = p;
-      for (int a = 0; a < d; ++a) {
-        const int j = index % per_dim;
-        index /= per_dim;
-        points(a, c * patch + p) = centres(a, c) + (j - (per_dim - 1) / 2) * step;
-      }
-    }
-  }
-  return points;
-}
-
 }  // namespace
 
 // Why a check both ways: the barrier only sees its points, and a map pushed
@@ -201,14 +179,12 @@ Eigen::MatrixXd PatchesAround(const Eigen::MatrixXd& centres, double step, int p
 // by default, contains the certificate's 41 x 41 grid); and a map with
 // det J > 0 on every grid point can still fold between them or off the box,
 // where the certificate's rollouts get stuck (LASA Leaf_2, Sine, Sshape). A
-// stuck rollout ends at the fold, so the barrier acts on a patch around its
-// end point. A refit can also fold the map where the barrier has no points
+// stuck rollout ends at the fold, so its end point is where the barrier must
+// act. A refit can also fold the map where the barrier has no points
 // (measured on LASA CShape: min det J on the check grid from +0.005 to
 // -0.16), so a round that leaves more failures is undone.
 void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOutcome* outcome) {
   constexpr int kMaxPointsPerRound = 256;
-  constexpr int kMaxRolloutEndsPerRound = 16;
-  constexpr int kPatchPointsPerDim = 5;  // a patch spans one check-grid cell each way
   Model& model = outcome->model;
   const int d = demos.Dim();
   CollocationOptions grid = config.collocation;
@@ -253,9 +229,8 @@ void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOu
       break;
     }
     const int n_grid = std::min<int>(static_cast<int>(current.below_floor.size()), kMaxPointsPerRound);
-    const Eigen::MatrixXd rollout_ends = PatchesAround(
-        ThinPoints(current.certificate.failed_rollout_ends, 0.5 * spacing, kMaxRolloutEndsPerRound),
-        0.5 * spacing, kPatchPointsPerDim);
+    const Eigen::MatrixXd rollout_ends =
+        ThinPoints(current.certificate.failed_rollout_ends, 0.5 * spacing, kMaxPointsPerRound);
     const Eigen::Index old_count = added.cols();
     added.conservativeResize(d, old_count + n_grid + rollout_ends.cols());
     for (int i = 0; i < n_grid; ++i) added.col(old_count + i) = points.col(current.below_floor[i].second);

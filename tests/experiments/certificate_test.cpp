@@ -10,6 +10,7 @@
 #include <fstream>
 #include <random>
 #include <sstream>
+#include <vector>
 
 #include "experiments/evaluation.hpp"
 #include "integrators/errors.hpp"
@@ -315,6 +316,7 @@ TEST(CertificateTest, AContinuationRolloutIntoAFoldIsStuckThere) {
   options.rollout = "continuation";
   LearnedSystem system(CopyModel(model));
   int stuck = 0;
+  std::vector<Eigen::Vector2d> stuck_ends;
   double max_ratio = 0.0;
   for (int i = 0; i < 9; ++i) {
     for (int j = 0; j < 9; ++j) {
@@ -325,6 +327,7 @@ TEST(CertificateTest, AContinuationRolloutIntoAFoldIsStuckThere) {
       const RolloutResult r = CertificateRollout(model, x0, options);
       if (r.status != RolloutStatus::kStuck) continue;
       ++stuck;
+      stuck_ends.push_back(r.x);
       EXPECT_LT(r.time, options.horizon);
       system.Map(r.x.data(), z, J);
       EXPECT_LT(ConditionRatio(J), 1e-3) << r.x.transpose();
@@ -334,6 +337,18 @@ TEST(CertificateTest, AContinuationRolloutIntoAFoldIsStuckThere) {
   EXPECT_GT(max_ratio, 0.1);
   const Certificate c = CertifyModel(model, options);
   EXPECT_EQ(c.stuck_rollouts, stuck);
+  // Barrier refinement puts the barrier at these ends: each stuck end is
+  // one of the certificate's failed rollout ends, bit for bit.
+  ASSERT_EQ(c.failed_rollout_ends.rows(), 2);
+  EXPECT_GE(c.failed_rollout_ends.cols(), stuck);
+  EXPECT_LE(c.failed_rollout_ends.cols(), c.grid_points - std::lround(c.fraction_reaching_goal * c.grid_points));
+  for (const Eigen::Vector2d& end : stuck_ends) {
+    bool found = false;
+    for (Eigen::Index k = 0; k < c.failed_rollout_ends.cols(); ++k) {
+      found = found || c.failed_rollout_ends.col(k) == end;
+    }
+    EXPECT_TRUE(found) << end.transpose();
+  }
 }
 
 TEST(SmallestCertifiedStepsTest, ReturnsTheFirstCertifyingStepCount) {
