@@ -12,6 +12,7 @@
 #include "experiments/fit_pipeline.hpp"
 #include "integrators/errors.hpp"
 #include "tests/support/folding_case.hpp"
+#include "tests/support/small_synthetic_config.hpp"
 
 namespace diffeoflow {
 namespace {
@@ -20,6 +21,7 @@ using testing::FoldedModelData;
 using testing::FoldingCase;
 using testing::kDim;
 using testing::MinDetJ;
+using testing::SmallSyntheticConfig;
 
 FitConfig RefinementConfig() {
   FitConfig config;
@@ -138,14 +140,9 @@ TEST(BarrierRefinementTest, OnDemandWithoutRoundsIsAConfigError) {
 }
 
 TEST(BarrierRefinementTest, OnDemandAFitThatPassesTheCheckIsTheUnconstrainedFit) {
-  FitConfig config;
-  config.shape = "synthetic";
-  config.features = 100;
-  config.width = 10.0;
+  FitConfig config = SmallSyntheticConfig();
   config.iterations = 5;
-  config.threads = 2;
   config.barrier_check_points = 21;
-  config.certify_resolution = 11;
   // A floor above det J everywhere, so that the barrier is active wherever
   // it is applied: from the start it changes the fit.
   config.collocation.det_floor = 100.0;

@@ -13,21 +13,12 @@
 #include "experiments/evaluation.hpp"
 #include "problems/demonstration_fit_problem.hpp"
 #include "integrators/errors.hpp"
+#include "tests/support/small_synthetic_config.hpp"
 
 namespace diffeoflow {
 namespace {
 
-// Small enough for a unit test (m = 100 RFF features, l = 10).
-FitConfig SmallSyntheticConfig() {
-  FitConfig config;
-  config.shape = "synthetic";
-  config.features = 100;
-  config.width = 10.0;
-  config.iterations = 10;
-  config.threads = 2;
-  config.certify_resolution = 11;
-  return config;
-}
+using testing::SmallSyntheticConfig;
 
 struct SolverCase {
   std::string name;
