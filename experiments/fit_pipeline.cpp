@@ -142,7 +142,6 @@ void ApplyStepsRule(const FitConfig& config, const DemonstrationSet& demos, FitO
   outcome->steps_rule_log = log;
 }
 
-
 // One check of barrier refinement: det J on the check grid and the
 // certificate's rollouts.
 struct RefinementCheck {

@@ -150,7 +150,6 @@ inline sunindextype Length(N_Vector v) { return NV_LENGTH_S(v); }
 // The kernels. Elementwise; without FMA (the default, simd_clones.hpp) every
 // clone rounds identically, and a == 1 or b == 1 gives the same bits as the
 // serial versions' special cases (multiplication by +-1 is exact).
-
 DIFFEOFLOW_SIMD_CLONES
 void Axpby(sunindextype n, double a, const double* x, double b, const double* y, double* z) {
   for (sunindextype i = 0; i < n; ++i) z[i] = a * x[i] + b * y[i];
@@ -180,8 +179,6 @@ double SumOfWeightedSquares(sunindextype n, const double* x, const double* w) {
   }
   return sum;
 }
-
-#undef DIFFEOFLOW_SIMD_CLONES
 
 void LinearSum(sunrealtype a, N_Vector x, sunrealtype b, N_Vector y, N_Vector z) {
   if (b == 1.0) {

@@ -27,8 +27,9 @@
 // trick); the source refuses to build under __FAST_MATH__.
 //
 // The results depend only on IEEE double arithmetic (no libm call), so they
-// are the same on every platform. The RFF feature draw uses it for the
-// Box-Muller angle (see rff_field.hpp).
+// are the same on every platform (in the default build; not with
+// DIFFEOFLOW_FMA, see integrators/simd_clones.hpp). The RFF feature draw
+// uses it for the Box-Muller angle (see rff_field.hpp).
 
 #include <cmath>
 
