@@ -142,6 +142,15 @@ void ApplyStepsRule(const FitConfig& config, const DemonstrationSet& demos, FitO
   outcome->steps_rule_log = log;
 }
 
+// The certificate of a fit, as barrier refinement checks it and as the fit
+// reports it.
+CertificateOptions FitCertificateOptions(const FitConfig& config) {
+  CertificateOptions options;
+  options.resolution = config.certify_resolution;
+  options.threads = config.threads;
+  return options;
+}
+
 // One check of barrier refinement: det J on the check grid and the
 // certificate's rollouts.
 struct RefinementCheck {
@@ -192,9 +201,7 @@ void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOu
   const Eigen::MatrixXd points = CollocationPoints(d, grid);
   const double spacing = config.collocation.box_scale / (config.barrier_check_points - 1);
   const std::unique_ptr<Flow> flow = MakeFlow(model.flow, config.threads);
-  CertificateOptions certificate_options;
-  certificate_options.resolution = config.certify_resolution;
-  certificate_options.threads = config.threads;
+  const CertificateOptions certificate_options = FitCertificateOptions(config);
   auto check = [&] {
     RefinementCheck result;
     FlowOutputs out;
@@ -262,7 +269,6 @@ void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOu
   }
   outcome->barrier_refinement_log = log;
   outcome->certificate = std::move(current.certificate);
-  outcome->certificate_options = certificate_options;
 }
 
 std::unique_ptr<VectorField> MakeField(const FitConfig& config, const DemonstrationSet& demos) {
@@ -357,13 +363,10 @@ FitOutcome RunFit(const FitConfig& config) {
     outcome.certificate.reset();
   } else {
     // Barrier refinement's last check is the certificate of the final model.
-    if (!outcome.certificate) {
-      outcome.certificate_options.resolution = config.certify_resolution;
-      outcome.certificate_options.threads = config.threads;
-      outcome.certificate = CertifyModel(model, outcome.certificate_options);
-    }
+    const CertificateOptions certificate_options = FitCertificateOptions(config);
+    if (!outcome.certificate) outcome.certificate = CertifyModel(model, certificate_options);
     model.provenance["certificate"] = ToJson(*outcome.certificate);
-    model.provenance["certificate"]["options"] = ToJson(outcome.certificate_options);
+    model.provenance["certificate"]["options"] = ToJson(certificate_options);
   }
   RecordRun(&model.provenance);
   return outcome;

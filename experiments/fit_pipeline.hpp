@@ -42,9 +42,8 @@ struct FitOutcome {
   SolverSummary summary;                    // the configured solver
   double total_seconds = 0.0;               // data loading to fitted model
   // The fitted model's stability certificate (config key certify, default
-  // true; empty when off), with the options it was computed with.
+  // true; empty when off).
   std::optional<Certificate> certificate;
-  CertificateOptions certificate_options;
   // steps_rule = bound: what the rule did, and K with the smallest
   // certified K per round.
   std::string steps_rule_message;
