@@ -5,6 +5,7 @@
 #include <string>
 
 #include "integrators/errors.hpp"
+#include "problems/fast_exp.hpp"
 #include "problems/feature_contraction.hpp"
 
 namespace diffeoflow {
@@ -106,19 +107,40 @@ std::unique_ptr<VectorField::Workspace> IgkField::NewWorkspace() const {
 void IgkField::Kernels(const double* s, VectorField::Workspace& workspace) const {
   auto& ws = static_cast<IgkWorkspace&>(workspace);
   double* __restrict k = ws.k.data();
-  // k first holds |s - c_i|^2, then the exponential in place.
-  for (int i = 0; i < m_; ++i) k[i] = 0.0;
+  // k first holds -l |s - c_i|^2, accumulated in the order
+  // -l * ((e_0^2 + e_1^2) + ...) with the first and last coordinates' passes
+  // doing the initialisation and the scaling, then the exponential in place.
+  const double minus_l = -l_;
   for (int b = 0; b < d_; ++b) {
     const double sb = s[b];
     const double* __restrict c = centres_.data() + static_cast<long>(m_) * b;
     double* __restrict e = ws.e.data() + static_cast<long>(m_) * b;
-    for (int i = 0; i < m_; ++i) {
-      e[i] = sb - c[i];
-      k[i] += e[i] * e[i];
+    const bool first = b == 0;
+    const bool last = b == d_ - 1;
+    if (first && last) {
+      for (int i = 0; i < m_; ++i) {
+        e[i] = sb - c[i];
+        k[i] = minus_l * (e[i] * e[i]);
+      }
+    } else if (first) {
+      for (int i = 0; i < m_; ++i) {
+        e[i] = sb - c[i];
+        k[i] = e[i] * e[i];
+      }
+    } else if (last) {
+      for (int i = 0; i < m_; ++i) {
+        e[i] = sb - c[i];
+        k[i] = minus_l * (k[i] + e[i] * e[i]);
+      }
+    } else {
+      for (int i = 0; i < m_; ++i) {
+        e[i] = sb - c[i];
+        k[i] += e[i] * e[i];
+      }
     }
   }
-  const double minus_l = -l_;
-  for (int i = 0; i < m_; ++i) k[i] = std::exp(minus_l * k[i]);
+  // Exactly +0 for centres with l |s - c_i|^2 > 745.14 (fast_exp.hpp).
+  FastExp(k, k, m_);
 }
 
 void IgkField::Features(const double* s, double* phi, double* Dphi, double* D2phi,

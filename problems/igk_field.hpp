@@ -21,7 +21,7 @@
 // from explicit centres); restoring from the explicit centres is exact.
 //
 // Evaluate without D2V takes a fast path (one pass computing e, k, then the
-// contraction of feature_contraction.hpp); k uses std::exp.
+// contraction of feature_contraction.hpp); k uses FastExp (fast_exp.hpp, <= 2 ulp from std::exp).
 #include <Eigen/Core>
 #include <string>
 #include <vector>
