@@ -6,9 +6,9 @@
 // rendered to text first) and SetKey checks them, so a bad value or an
 // unknown key is the same error wherever it came from, naming the key (and
 // the file). Defaults are the most accurate measured choice (RFF, RK4 K = 8,
-// velocity loss, LM from ridge) with the det J barrier on the enlarged box;
-// every fit is certified (`certify`), and `diffeoflow fit` refuses to write
-// a model whose certificate is violated.
+// velocity loss, LM from ridge) with the smoothness term and the det J
+// barrier on the enlarged box; every fit is certified (`certify`), and
+// `diffeoflow fit` refuses to write a model whose certificate is violated.
 #include <cstdint>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -40,7 +40,7 @@ struct FitConfig {
   // K = 8, not the seed's 4: an RK4 step of h = T/4 = 0.5 on a field with
   // Lip(V) ~ 50 is far from the flow (which never folds), and on the 10 LASA
   // shapes whose unconstrained K = 4 LM fits fold, K = 8 unfolded 9 and
-  // lowered their mean RMSE (results/invertibility_k8_rff_lm).
+  // lowered their mean RMSE (results/invertibility_k8).
   int steps = 8;
   double horizon = 2.0;
   double rtol = 1e-6;                   // cvodes
@@ -58,10 +58,16 @@ struct FitConfig {
   // with weight 1e4, so that a point at det J = 0 costs c/2 (c = N / n,
   // about 7 on LASA), like a data point off by sqrt(c); weight 1 hardly acts
   // (LASA DoubleBendedLine kept det J = 3e-5 and stuck rollouts with it).
-  // No smoothness term: on LASA Angle it raised the rollout RMSE by 20% at
-  // smoothness_weight 1e-3, while the barrier left it unchanged.
+  // And the smoothness term |DV|^2 at the same points with weight 1e-3: an
+  // RFF field does not decay off the data, so without it the map can fold
+  // outside the box, where rollouts from the box go but neither the barrier
+  // nor the check grid looks (LASA Line and RShape at K = 8 stayed violated
+  // with the barrier alone). With it all 26 single-pattern LASA shapes pass
+  // the first check, so the barrier never joins, at a mean RMSE 5.9% above
+  // the unconstrained fits' (results/invertibility_k8).
   CollocationOptions collocation = [] {
     CollocationOptions defaults;
+    defaults.dv_weight = 1e-3;
     defaults.barrier_weight = 1e4;
     defaults.det_floor = 0.01;
     return defaults;

@@ -29,6 +29,9 @@ FitConfig RefinementConfig() {
   config.iterations = 100;
   config.threads = 1;
   config.tikhonov = 0.0;  // which alone would shrink the folding weight
+  // Nor the default smoothness term: these tests are about what the barrier
+  // alone does (with |DV|^2 the refit that must fold further unfolds).
+  config.collocation.dv_weight = 0.0;
   config.barrier_check_points = 31;
   config.certify_resolution = 11;
   config.collocation.barrier_weight = 10.0;

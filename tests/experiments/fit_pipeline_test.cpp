@@ -30,6 +30,10 @@ class FitPipelineSolverTest : public ::testing::TestWithParam<SolverCase> {};
 
 TEST_P(FitPipelineSolverTest, RolloutsMatchTheGroundTruth) {
   FitConfig config = SmallSyntheticConfig();
+  // Without the default smoothness term: the true map deforms the whole box,
+  // so |DV|^2 there biases the fit (measured: the trajectory loss's RMSE
+  // 1.2e-3 with it against 2.2e-4 without).
+  config.collocation.dv_weight = 0.0;
   for (const auto& [key, value] : GetParam().keys) config.SetKey(key, value);
   const FitOutcome outcome = RunFit(config);
   ASSERT_TRUE(outcome.summary.IsSolutionUsable()) << outcome.summary.BriefReport();
