@@ -3,7 +3,8 @@
 # sweep runs in out/<config> (resumable: rerun after a kill), then the
 # sweeps of one study are merged into results/<study> and its figures drawn.
 #   scripts/run_studies.sh DATA_DIR [study...]
-# studies: seed_reproduction hyperparameters solver_comparison (default: all)
+# studies: seed_reproduction hyperparameters solver_comparison invertibility_k8
+# (default: all)
 # Environment: DIFFEOFLOW (the program, default build/release/experiments/
 # diffeoflow), JOBS (points at once, default 1; every config has threads = 1).
 # Runtimes on a 2-core laptop CPU: results/<study>/README.md.
@@ -12,7 +13,7 @@ here="$(cd "$(dirname "$0")/.." && pwd)"
 data="${1:?usage: run_studies.sh DATA_DIR [study...]}"
 shift
 studies=("$@")
-[ ${#studies[@]} -gt 0 ] || studies=(seed_reproduction hyperparameters solver_comparison)
+[ ${#studies[@]} -gt 0 ] || studies=(seed_reproduction hyperparameters solver_comparison invertibility_k8)
 program="${DIFFEOFLOW:-$here/build/release/experiments/diffeoflow}"
 jobs="${JOBS:-1}"
 export DIFFEOFLOW_DATA="$data"
@@ -43,6 +44,10 @@ for name in "${studies[@]}"; do
       # The same RFF problem (no barrier, from W = 0) for LM and Adam; the
       # Adam point is the seed reproduction's, found done in out/.
       study solver_comparison solver_comparison_lm seed_reproduction_adam ;;
+    invertibility_k8)
+      study invertibility_k8 invertibility_k8_unconstrained invertibility_k8_on_demand \
+        invertibility_k8_smoothness_on_demand invertibility_k8_igk_unconstrained invertibility_k8_igk \
+        invertibility_k8_node_on_demand ;;
     *) echo "unknown study '$name'" >&2; exit 2 ;;
   esac
 done
