@@ -84,8 +84,9 @@ struct FitConfig {
   // and the certificate is not violated. Otherwise the check points below
   // det_floor and the end points of the rollouts that did not reach the goal
   // join the barrier (on the layout's points too), and the model is
-  // refitted from where it is; a refit that leaves more failures (check
-  // points with det J <= 0 plus failed rollouts) is undone and ends
+  // refitted from where it is; a refit that does not improve the check
+  // (fewer failures, i.e. check points with det J <= 0 plus failed
+  // rollouts, or as many with a higher min det J) is undone and ends
   // refinement. (Patches of points around those end points were tried: on
   // LASA RShape at K = 8 they left 29 failed rollouts against 20.)
   std::string barrier_schedule = "on_demand";  // on_demand | from_start

@@ -190,7 +190,7 @@ Eigen::MatrixXd ThinPoints(const Eigen::MatrixXd& points, double radius, int max
 // stuck rollout ends at the fold, so its end point is where the barrier must
 // act. A refit can also fold the map where the barrier has no points
 // (measured on LASA CShape: min det J on the check grid from +0.005 to
-// -0.16), so a round that leaves more failures is undone.
+// -0.16), so a round that does not improve the check is undone.
 void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOutcome* outcome) {
   constexpr int kMaxPointsPerRound = 256;
   Model& model = outcome->model;
@@ -250,8 +250,12 @@ void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOu
     entry["solver_seconds"] = outcome->summary.wall_time_seconds;
     std::optional<RefinementCheck> next;
     if (outcome->summary.IsSolutionUsable()) next = check();
+    // A round is kept only if it improves the check: fewer failures, or as
+    // many with a higher min det J. A refit that leaves the check as it was
+    // (LM stuck where it started) would otherwise repeat with the same
+    // points until the rounds run out.
     if (!next || next->Failures() > current.Failures() ||
-        (next->Failures() == current.Failures() && !(next->min_det >= current.min_det))) {
+        (next->Failures() == current.Failures() && !(next->min_det > current.min_det))) {
       entry["rejected"] =
           next ? "the refit left " + std::to_string(next->Failures()) + " failures (min det J " +
                      std::to_string(next->min_det) + ") against " +

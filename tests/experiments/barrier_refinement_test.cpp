@@ -121,6 +121,29 @@ TEST(BarrierRefinementTest, ARefitThatFoldsTheMapFurtherIsUndone) {
   EXPECT_EQ(outcome.certificate->verdict, "violated");  // of the restored start
 }
 
+TEST(BarrierRefinementTest, ARefitThatChangesNothingEndsRefinement) {
+  // The model is the folding map its data came from (the data term's exact
+  // minimum, no Tikhonov term) and the barrier weighs next to nothing, so LM
+  // stops where it starts and the check after the refit equals the one
+  // before. Such a round must end refinement instead of adding the same
+  // points again for every remaining round (measured on LASA BendedLine with
+  // IGK: five identical rounds).
+  FoldingCase c;
+  c.field.SetParameters(c.FoldingParameters());
+  FitOutcome outcome = FoldedOutcome(c);
+  FitConfig config = RefinementConfig();
+  config.collocation.barrier_weight = 1e-300;
+  ASSERT_GT(config.barrier_rounds, 1);
+  const Eigen::VectorXd before = outcome.model.field->Parameters();
+  RefineBarrier(config, outcome.demonstrations, &outcome);
+
+  const nlohmann::json& log = outcome.barrier_refinement_log;
+  ASSERT_EQ(log.size(), 1u) << log.dump();
+  EXPECT_TRUE(log[0].contains("rejected")) << log.dump();
+  EXPECT_EQ(outcome.model.field->Parameters(), before);
+  EXPECT_EQ(outcome.barrier_points_added.cols(), 0);
+}
+
 TEST(BarrierRefinementTest, ACleanMapIsLeftAlone) {
   FoldingCase c;  // W = 0: the identity map, det J = 1 everywhere
   FitOutcome outcome = FoldedOutcome(c);
