@@ -11,6 +11,9 @@
 #include <functional>
 #include <limits>
 #include <memory>
+#include <sstream>
+#include <string>
+#include <vector>
 
 #include "experiments/atomic_file.hpp"
 #include "integrators/errors.hpp"
@@ -285,17 +288,89 @@ double LegendEntry(cairo_t* cr, double x, double y, const std::string& label, Sa
   return x + 32 + TextWidth(cr, label, 12) + 22;
 }
 
-double LegendLine(cairo_t* cr, double x, double y, const std::string& label, const Colour& colour,
-                  double alpha, double width) {
-  return LegendEntry(cr, x, y, label, [&](double sx, double sy) {
+// A legend sample: a line segment of this colour, opacity and width.
+auto LineSample(cairo_t* cr, const Colour& colour, double alpha, double width) {
+  return [=](double sx, double sy) {
     cairo_set_line_cap(cr, CAIRO_LINE_CAP_ROUND);
     cairo_set_line_width(cr, width);
     SetColour(cr, colour, alpha);
     cairo_move_to(cr, sx + 2, sy);
     cairo_line_to(cr, sx + 24, sy);
     cairo_stroke(cr);
-  });
+  };
 }
+
+double LegendLine(cairo_t* cr, double x, double y, const std::string& label, const Colour& colour,
+                  double alpha, double width) {
+  return LegendEntry(cr, x, y, label, LineSample(cr, colour, alpha, width));
+}
+
+// A drawing context on a 1 x 1 scratch surface: text is measured on it
+// before the canvas exists, for figures whose size depends on their labels.
+class ScratchContext {
+ public:
+  ScratchContext()
+      : surface_(cairo_image_surface_create(CAIRO_FORMAT_ARGB32, 1, 1)), cr_(cairo_create(surface_)) {}
+  ~ScratchContext() {
+    cairo_destroy(cr_);
+    cairo_surface_destroy(surface_);
+  }
+  ScratchContext(const ScratchContext&) = delete;
+  ScratchContext& operator=(const ScratchContext&) = delete;
+
+  cairo_t* cr() const { return cr_; }
+
+ private:
+  cairo_surface_t* surface_;
+  cairo_t* cr_;
+};
+
+// `text` broken at spaces into lines at most max_width wide (a single word
+// wider than that keeps a line of its own).
+std::vector<std::string> WrapWords(cairo_t* cr, const std::string& text, double size, bool bold,
+                                   double max_width) {
+  std::vector<std::string> lines;
+  std::istringstream words(text);
+  std::string word;
+  while (words >> word) {
+    if (!lines.empty() && TextWidth(cr, lines.back() + " " + word, size, bold) <= max_width) {
+      lines.back() += " " + word;
+    } else {
+      lines.push_back(word);
+    }
+  }
+  if (lines.empty()) lines.push_back("");
+  return lines;
+}
+
+// Legend entries left to right from (left, y), wrapping to a new row before
+// an entry would cross `right`, so a study with many methods (whose labels
+// name every config key they differ in) keeps every entry on the page.
+// With draw = false nothing is drawn and only the rows are counted.
+class WrappingLegend {
+ public:
+  static constexpr double kRowHeight = 22;
+
+  WrappingLegend(cairo_t* cr, double left, double y, double right, bool draw = true)
+      : cr_(cr), draw_(draw), left_(left), right_(right), x_(left), y_(y), first_y_(y) {}
+
+  template <typename Sample>
+  void Add(const std::string& label, Sample sample) {
+    const double width = 32 + TextWidth(cr_, label, 12);
+    if (x_ > left_ && x_ + width > right_) {
+      x_ = left_;
+      y_ += kRowHeight;
+    }
+    x_ = draw_ ? LegendEntry(cr_, x_, y_, label, sample) : x_ + width + 22;
+  }
+  // The page height the rows so far take beyond the first.
+  double ExtraHeight() const { return y_ - first_y_; }
+
+ private:
+  cairo_t* cr_;
+  bool draw_;
+  double left_, right_, x_, y_, first_y_;
+};
 
 // ---------------------------------------------------------------------------
 // Model figure: the potential on a grid, its contours, the streamlines.
@@ -562,8 +637,18 @@ void DrawBarChart(const BarChart& chart, FigureFormat format, const std::string&
   const double bottom = 24 + label_width * std::sqrt(0.5) + 14;
   Frame frame;
   frame.left = 78;
-  frame.top = 74;
   frame.width = chart.width - frame.left - 20;
+  cairo_set_source_rgb(cr, 0.2, 0.2, 0.2);
+  DrawText(cr, chart.title, frame.left, 26, 16, Align::kLeft, true);
+  WrappingLegend legend(cr, frame.left, 52, frame.left + frame.width);
+  for (size_t m = 0; m < num_methods; ++m) {
+    legend.Add(chart.methods[m], [&](double sx, double sy) {
+      SetColour(cr, MethodColour(m));
+      cairo_rectangle(cr, sx + 6, sy - 6, 14, 12);
+      cairo_fill(cr);
+    });
+  }
+  frame.top = 74 + legend.ExtraHeight();
   frame.height = chart.height - frame.top - bottom;
   if (frame.width < 50 || frame.height < 50) {
     throw InputError(path + ": the figure is too small for its labels (" + std::to_string(chart.width) +
@@ -646,15 +731,6 @@ void DrawBarChart(const BarChart& chart, FigureFormat format, const std::string&
   cairo_stroke(cr);
   DrawText(cr, chart.value_label, 22, frame.top + frame.height / 2, 12, Align::kCentre, false, true,
            -M_PI / 2);
-  DrawText(cr, chart.title, frame.left, 26, 16, Align::kLeft, true);
-  double x = frame.left;
-  for (size_t m = 0; m < num_methods; ++m) {
-    x = LegendEntry(cr, x, 52, chart.methods[m], [&](double sx, double sy) {
-      SetColour(cr, MethodColour(m));
-      cairo_rectangle(cr, sx + 6, sy - 6, 14, 12);
-      cairo_fill(cr);
-    });
-  }
   canvas.Save();
 }
 
@@ -833,7 +909,27 @@ void WriteShapeGridFigure(const ShapeGrid& grid, const std::string& path) {
   if (grid.panel_size < 40 || grid.panel_size > 2000) throw InputError(path + ": panel_size must be in [40, 2000]");
 
   const double gap = 10, panel = grid.panel_size;
-  const double left = 110, top = grid.title.empty() ? 40 : 68;
+  // Column headers are wrapped to their panel's width, bottom-aligned, in a
+  // font small enough (down to 8 pt) for their longest word to fit.
+  const ScratchContext scratch;
+  const double header_width = panel + gap - 4;
+  double header_size = 13;
+  for (const std::string& method : grid.methods) {
+    std::istringstream words(method);
+    std::string word;
+    while (words >> word) {
+      header_size = std::min(header_size, 13 * header_width / TextWidth(scratch.cr(), word, 13, true));
+    }
+  }
+  header_size = std::max(header_size, 8.0);
+  std::vector<std::vector<std::string>> headers;
+  size_t header_lines = 1;
+  for (const std::string& method : grid.methods) {
+    headers.push_back(WrapWords(scratch.cr(), method, header_size, true, header_width));
+    header_lines = std::max(header_lines, headers.back().size());
+  }
+  const double header_line_height = 16;
+  const double left = 110, top = (grid.title.empty() ? 40 : 68) + (header_lines - 1) * header_line_height;
   const int width = static_cast<int>(left + grid.methods.size() * (panel + gap) + 10);
   const int height = static_cast<int>(top + grid.shapes.size() * (panel + gap) + 10);
   Canvas canvas(format, path, width, height);
@@ -842,7 +938,11 @@ void WriteShapeGridFigure(const ShapeGrid& grid, const std::string& path) {
   if (!grid.title.empty()) DrawText(cr, grid.title, 12, 28, 16, Align::kLeft, true);
   for (size_t m = 0; m < grid.methods.size(); ++m) {
     SetColour(cr, MethodColour(m));
-    DrawText(cr, grid.methods[m], left + m * (panel + gap) + panel / 2, top - 12, 13, Align::kCentre, true);
+    const std::vector<std::string>& lines = headers[m];
+    for (size_t i = 0; i < lines.size(); ++i) {
+      DrawText(cr, lines[i], left + m * (panel + gap) + panel / 2,
+               top - 12 - (lines.size() - 1 - i) * header_line_height, header_size, Align::kCentre, true);
+    }
   }
   const Colour demo_grey = Hex(0x9a9a9a), ink = Hex(0x222222);
   for (size_t s = 0; s < grid.shapes.size(); ++s) {
@@ -1135,30 +1235,34 @@ void WriteCostVersusTimeFigure(const CostVersusTime& figure, const std::string& 
   }
   const size_t columns = std::min<size_t>(figure.columns, figure.shapes.size());
   const size_t rows = (figure.shapes.size() + columns - 1) / columns;
-  const double header = 70;
-  Canvas canvas(format, path, static_cast<int>(columns * figure.panel_width),
-                static_cast<int>(header + rows * figure.panel_height));
-  cairo_t* cr = canvas.cr();
-  cairo_set_source_rgb(cr, 0.1, 0.1, 0.1);
-  DrawText(cr, figure.title.empty() ? "Solver cost against wall time" : figure.title, 16, 26, 16, Align::kLeft,
-           true);
-  double x = 16;
-  for (size_t m = 0; m < figure.methods.size(); ++m) {
-    x = LegendLine(cr, x, 52, figure.methods[m], MethodColour(m), 1.0, 1.8);
-  }
-  const Colour ink = Hex(0x333333);
-  x = LegendEntry(cr, x, 52, "final cost", [&](double sx, double sy) {
-    Disc(cr, sx + 13, sy, 4.0, ink, Hex(0xffffff), 1.0);
-  });
   bool any_warm_start = false;
   for (const auto& panel : figure.traces) {
     for (const CostTrace& trace : panel) any_warm_start = any_warm_start || trace.warm_started;
   }
-  if (any_warm_start) {
-    LegendEntry(cr, x, 52, "after the warm start", [&](double sx, double sy) {
-      Disc(cr, sx + 13, sy, 4.0, Hex(0xffffff), ink, 1.6);
-    });
-  }
+  const double page_width = static_cast<double>(columns * figure.panel_width);
+  // Laid out once to size the header, then again to draw.
+  auto add_legend = [&](cairo_t* cr, WrappingLegend& legend) {
+    for (size_t m = 0; m < figure.methods.size(); ++m) {
+      legend.Add(figure.methods[m], LineSample(cr, MethodColour(m), 1.0, 1.8));
+    }
+    const Colour ink = Hex(0x333333);
+    legend.Add("final cost", [&](double sx, double sy) { Disc(cr, sx + 13, sy, 4.0, ink, Hex(0xffffff), 1.0); });
+    if (any_warm_start) {
+      legend.Add("after the warm start",
+                 [&](double sx, double sy) { Disc(cr, sx + 13, sy, 4.0, Hex(0xffffff), ink, 1.6); });
+    }
+  };
+  const ScratchContext scratch;
+  WrappingLegend measured(scratch.cr(), 16, 52, page_width - 16, /*draw=*/false);
+  add_legend(scratch.cr(), measured);
+  const double header = 70 + measured.ExtraHeight();
+  Canvas canvas(format, path, static_cast<int>(page_width), static_cast<int>(header + rows * figure.panel_height));
+  cairo_t* cr = canvas.cr();
+  cairo_set_source_rgb(cr, 0.1, 0.1, 0.1);
+  DrawText(cr, figure.title.empty() ? "Solver cost against wall time" : figure.title, 16, 26, 16, Align::kLeft,
+           true);
+  WrappingLegend legend(cr, 16, 52, page_width - 16);
+  add_legend(cr, legend);
   for (size_t s = 0; s < figure.shapes.size(); ++s) {
     DrawCostPanel(cr, figure, s, static_cast<double>((s % columns) * figure.panel_width),
                   header + static_cast<double>((s / columns) * figure.panel_height));

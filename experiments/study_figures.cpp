@@ -299,7 +299,10 @@ StudyFigureReport WriteStudyFigures(const std::string& sweep_dir, const StudyFig
 
   std::set<std::string> studies;
   for (const json& result : ok) studies.insert(result.value("study", ""));
-  const std::string study_title = Join(std::vector<std::string>(studies.begin(), studies.end()), ", ");
+  // Several merged studies (one per arm) are named by their folder.
+  fs::path folder = fs::absolute(sweep_dir).lexically_normal();
+  if (folder.filename().empty()) folder = folder.parent_path();  // "DIR/"
+  const std::string study_title = studies.size() == 1 ? *studies.begin() : folder.filename().string();
 
   // Bar charts of the cell means.
   MethodComparison rmse, seconds;

@@ -22,32 +22,32 @@ sweep() {  # config name
   "$program" sweep "$here/experiments/configs/$1.toml" --out "$here/out/$1" --jobs "$jobs"
 }
 
-study() {  # study name, then its configs
-  local name="$1"
-  shift
+study() {  # study name, the config keys that name its methods in the figures ("" for the keys its arms differ in), then its configs
+  local name="$1" methods="$2"
+  shift 2
   local dirs=()
   for config in "$@"; do
     sweep "$config"
     dirs+=("$here/out/$config")
   done
   "$program" merge "${dirs[@]}" --out "$here/results/$name"
-  "$program" figures "$here/results/$name" --data "$data"
+  "$program" figures "$here/results/$name" --data "$data" ${methods:+--methods "$methods"}
 }
 
 for name in "${studies[@]}"; do
   case "$name" in
     seed_reproduction)
-      study seed_reproduction seed_reproduction_ridge seed_reproduction_lm seed_reproduction_adam ;;
+      study seed_reproduction "" seed_reproduction_ridge seed_reproduction_lm seed_reproduction_adam ;;
     hyperparameters)
-      study hyperparameters hyperparameters_ridge hyperparameters_lm ;;
+      study hyperparameters "" hyperparameters_ridge hyperparameters_lm ;;
     solver_comparison)
       # The same RFF problem (no barrier, from W = 0) for LM and Adam; the
       # Adam point is the seed reproduction's, found done in out/.
-      study solver_comparison solver_comparison_lm seed_reproduction_adam ;;
+      study solver_comparison "" solver_comparison_lm seed_reproduction_adam ;;
     invertibility_k8)
-      study invertibility_k8 invertibility_k8_unconstrained invertibility_k8_on_demand \
-        invertibility_k8_smoothness_on_demand invertibility_k8_igk_unconstrained invertibility_k8_igk \
-        invertibility_k8_node_on_demand ;;
+      study invertibility_k8 field,smoothness_weight,barrier_weight invertibility_k8_unconstrained \
+        invertibility_k8_on_demand invertibility_k8_smoothness_on_demand invertibility_k8_igk_unconstrained \
+        invertibility_k8_igk invertibility_k8_node_on_demand invertibility_k8_node_smoothness_on_demand ;;
     *) echo "unknown study '$name'" >&2; exit 2 ;;
   esac
 done

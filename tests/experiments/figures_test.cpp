@@ -242,6 +242,21 @@ TEST(StudyFigureTest, TheShapeGridIsValidSvgAndPng) {
   fs::remove(png_path);
 }
 
+TEST(StudyFigureTest, LongColumnHeadersWrapAndTheGridGrowsByTheirLines) {
+  ShapeGrid grid = SmallGrid();
+  const std::string path = TempPath("grid_headers.png");
+  WriteShapeGridFigure(grid, path);
+  const int one_line_height = DecodePng(path).height;
+  // Each label is wider than a 150-pixel panel: three lines at 13 pt bold.
+  grid.methods = {"rff smoothness_weight=0.001 barrier_weight=10000", "igk smoothness_weight=0 barrier_weight=0",
+                  "mlp smoothness_weight=0 barrier_weight=10000"};
+  WriteShapeGridFigure(grid, path);
+  const DecodedPng png = DecodePng(path);
+  ASSERT_TRUE(png.ok) << png.message;
+  EXPECT_EQ(png.height - one_line_height, 2 * 16);
+  fs::remove(path);
+}
+
 TEST(StudyFigureTest, InconsistentGridsAreInputErrors) {
   ShapeGrid grid = SmallGrid();
   grid.panels[0].pop_back();
@@ -285,6 +300,29 @@ TEST(StudyFigureTest, TheRmseBarChartIsValidSvgAndPng) {
   rmse.values(0, 0) = -1.0;
   EXPECT_THROW(WriteRmseBarChart(rmse, png_path), InputError);
   fs::remove(svg_path);
+  fs::remove(png_path);
+}
+
+TEST(StudyFigureTest, ABarChartLegendTooWideForOneRowWrapsInsideThePage) {
+  MethodComparison rmse = SmallComparison();
+  rmse.width = 500;
+  rmse.methods = {"rff barrier_weight=10000 smoothness_weight=0.001", "igk barrier_weight=0 smoothness_weight=0",
+                  "mlp barrier_weight=10000 smoothness_weight=0.001"};
+  const std::string png_path = TempPath("rmse_legend.png");
+  WriteRmseBarChart(rmse, png_path);
+  const DecodedPng png = DecodePng(png_path);
+  ASSERT_TRUE(png.ok) << png.message;
+  // The frame ends 20 pixels from the right edge; an entry past it would
+  // have run off the page before wrapping.
+  int ink_near_the_edge = 0;
+  for (int y = 0; y < png.height; ++y) {
+    for (int x = png.width - 16; x < png.width; ++x) {
+      if (png.rgba[4 * (static_cast<size_t>(y) * png.width + x)] < 200) ++ink_near_the_edge;
+    }
+  }
+  EXPECT_EQ(ink_near_the_edge, 0);
+  // Below the taller legend, the mlp bars (green) still show.
+  EXPECT_GT(CountPixels(png, [](int r, int g, int b) { return r < 70 && g > 140 && b < 70; }), 500);
   fs::remove(png_path);
 }
 

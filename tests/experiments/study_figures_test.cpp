@@ -288,6 +288,29 @@ TEST(CostVersusTimeFigureTest, DrawsTracesMarkersAndChecksSizes) {
   EXPECT_FALSE(fs::exists(path));
 }
 
+TEST(CostVersusTimeFigureTest, ALegendTooWideForOneRowWrapsAndTheHeaderGrows) {
+  CostVersusTime figure;
+  figure.shapes = {"Angle"};
+  CostTrace lm;
+  lm.seconds = Eigen::VectorXd::LinSpaced(3, 0.1, 1.0);
+  lm.cost = Eigen::VectorXd::LinSpaced(3, 3.0, 1.0);
+  // One panel is 480 wide; these labels take about three rows.
+  for (int m = 0; m < 6; ++m) {
+    figure.methods.push_back("rff barrier_weight=10000 smoothness_weight=0.00" + std::to_string(m));
+    figure.traces.resize(1);
+    figure.traces[0].push_back(lm);
+  }
+  const std::string path =
+      (fs::temp_directory_path() / ("diffeoflow_cost_legend_" + std::to_string(::getpid()) + ".png")).string();
+  WriteCostVersusTimeFigure(figure, path);
+  const DecodedPng png = DecodePng(path);
+  ASSERT_TRUE(png.ok) << png.message;
+  EXPECT_EQ(png.width, figure.panel_width);
+  EXPECT_GE(png.height, 70 + 2 * 22 + figure.panel_height);
+  EXPECT_EQ((png.height - 70 - figure.panel_height) % 22, 0);
+  fs::remove(path);
+}
+
 TEST_F(StudyFiguresTest, TheCommandWritesTheFiguresAndNamesABadFolder) {
   const std::string sweep = Sweep(kSmallStudy);
   const std::string out = (dir_ / "cli").string();
