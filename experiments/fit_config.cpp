@@ -123,7 +123,7 @@ const std::map<std::string, KeyHandler>& Handlers() {
       {"learn_a", {[](C& c, S k, S v) { c.learn_a = ParseBool(k, v); },
                    [](const C& c) { return std::string(c.learn_a ? "true" : "false"); }}},
       {"tikhonov", {[](C& c, S k, S v) { c.tikhonov = ParseReal(k, v, 0.0, false); },
-                    [](const C& c) { return FormatReal(c.tikhonov); }}},
+                    [](const C& c) { return FormatReal(c.Tikhonov()); }}},
       {"collocation",
        {[](C& c, S k, S v) { c.collocation.layout = ParseChoice(k, v, {"grid", "random"}); },
         [](const C& c) { return c.collocation.layout; }}},
@@ -218,6 +218,8 @@ void FitConfig::SetKey(const std::string& key, const std::string& value) {
   if (it == handlers.end()) throw InputError("unknown key '" + key + "'");
   it->second.set(*this, key, value);
 }
+
+double FitConfig::Tikhonov() const { return tikhonov.value_or(field == "igk" ? 1.0 : 1e-2); }
 
 std::map<std::string, std::string> FitConfig::ToMap() const {
   std::map<std::string, std::string> values;

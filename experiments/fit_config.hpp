@@ -49,7 +49,8 @@ struct FitConfig {
   // Loss and latent dynamics.
   std::string loss = "velocity";        // velocity | latent | trajectory
   bool learn_a = false;
-  double tikhonov = 1e-2;               // weight of |theta|^2 / 2
+  // Weight of |theta|^2 / 2; unset, the field's default (Tikhonov()).
+  std::optional<double> tikhonov;
   // Off-data regularisation on the enlarged box (problems/collocation.hpp):
   // keys collocation (layout), collocation_points (per coordinate),
   // collocation_box_scale, smoothness_weight (DV), value_weight (V),
@@ -116,6 +117,13 @@ struct FitConfig {
   bool certify = true;
   int certify_resolution = 41;          // grid points per coordinate
 
+  // The Tikhonov weight the fit uses: `tikhonov` if set, else 1 for IGK and
+  // 1e-2 for RFF and MLP. IGK's 30 x 30 narrow kernels fit the data box
+  // with large weights at 1e-2 and the map folds inside it: on LASA Angle
+  // the plain `fit --field igk` at 1e-2 is `violated` (det J -16 at
+  // (-0.45, 0.6), after the barrier's rounds); at 1, 25 of the 26
+  // single-pattern shapes are `checked` (results/invertibility_k8).
+  double Tikhonov() const;
   // Sets one key from its text value; throws InputError naming the key.
   void SetKey(const std::string& key, const std::string& value);
   // Every key and its current value as text (the provenance of a model).

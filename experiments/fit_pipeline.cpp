@@ -90,7 +90,7 @@ SolverSummary SolveFromCurrent(const FitConfig& config, const DemonstrationSet& 
   const std::unique_ptr<Flow> flow = MakeFlow(model->flow, flow_threads);
   DemonstrationFitOptions problem_options;
   problem_options.loss = LossFromString(config.loss);
-  problem_options.tikhonov = config.tikhonov;
+  problem_options.tikhonov = config.Tikhonov();
   problem_options.collocation = config.collocation;
   problem_options.collocation.seed = config.seed;
   problem_options.extra_barrier_points = extra_barrier_points;

@@ -178,6 +178,21 @@ TEST(FitConfigTest, EveryKeyRoundTripsThroughText) {
   EXPECT_EQ(copy.ToMap(), defaults.ToMap());
 }
 
+TEST(FitConfigTest, TikhonovDefaultsByFieldUnlessSet) {
+  FitConfig config;
+  EXPECT_EQ(config.Tikhonov(), 1e-2);
+  config.SetKey("field", "igk");
+  EXPECT_EQ(config.Tikhonov(), 1.0);
+  EXPECT_EQ(config.ToMap().at("tikhonov"), "1");
+  config.SetKey("field", "mlp");
+  EXPECT_EQ(config.Tikhonov(), 1e-2);
+  // Set, it holds for every field, in either order of the keys.
+  config.SetKey("tikhonov", "0.5");
+  config.SetKey("field", "igk");
+  EXPECT_EQ(config.Tikhonov(), 0.5);
+  EXPECT_EQ(config.ToMap().at("tikhonov"), "0.5");
+}
+
 TEST(FitConfigTest, TomlFilesNameTheFileAndTheKey) {
   const std::string path = ::testing::TempDir() + "fit_config_test.toml";
   std::ofstream(path) << "field = \"igk\"\nfeatures = 400\nwidth = 30.5\nmlp_hidden = [20, 20]\n";
