@@ -84,7 +84,7 @@ void AddFitCommand(CLI::App& app) {
       {"atol", "CVODES absolute tolerance"},
       {"loss", "velocity | latent | trajectory"},
       {"learn_a", "learn the latent matrix A = L L^T + eps I (true | false)"},
-      {"tikhonov", "Tikhonov regularisation weight on |theta|^2 / 2"},
+      {"tikhonov", "Tikhonov regularisation weight on |theta|^2 / 2 (igk: 1 unless set)"},
       {"collocation", "collocation point layout on the enlarged box: grid | random"},
       {"collocation_points", "collocation points per coordinate"},
       {"collocation_box_scale", "collocation box: the data box scaled by this about its centre"},
