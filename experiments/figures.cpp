@@ -627,29 +627,38 @@ std::vector<double> LogTicks(double lo, double hi) {
 }
 
 void DrawBarChart(const BarChart& chart, FigureFormat format, const std::string& path) {
-  Canvas canvas(format, path, chart.width, chart.height);
-  cairo_t* cr = canvas.cr();
   const size_t num_groups = chart.groups.size(), num_methods = chart.methods.size();
+  Frame frame;
+  frame.left = 78;
+  frame.width = chart.width - frame.left - 20;
+  // Laid out once to size the page (each extra legend row adds to the
+  // height, so the bars keep theirs), then again to draw.
+  auto add_legend = [&](cairo_t* cr, WrappingLegend& legend) {
+    for (size_t m = 0; m < num_methods; ++m) {
+      legend.Add(chart.methods[m], [&, cr](double sx, double sy) {
+        SetColour(cr, MethodColour(m));
+        cairo_rectangle(cr, sx + 6, sy - 6, 14, 12);
+        cairo_fill(cr);
+      });
+    }
+  };
+  const ScratchContext scratch;
+  WrappingLegend measured(scratch.cr(), frame.left, 52, frame.left + frame.width, /*draw=*/false);
+  add_legend(scratch.cr(), measured);
+  const double legend_extra = measured.ExtraHeight();
+  Canvas canvas(format, path, chart.width, chart.height + static_cast<int>(legend_extra));
+  cairo_t* cr = canvas.cr();
 
   double label_width = 0.0;
   for (const std::string& g : chart.groups) label_width = std::max(label_width, TextWidth(cr, g, 11));
   // Group labels are rotated by 45 degrees below the axis.
   const double bottom = 24 + label_width * std::sqrt(0.5) + 14;
-  Frame frame;
-  frame.left = 78;
-  frame.width = chart.width - frame.left - 20;
   cairo_set_source_rgb(cr, 0.2, 0.2, 0.2);
   DrawText(cr, chart.title, frame.left, 26, 16, Align::kLeft, true);
   WrappingLegend legend(cr, frame.left, 52, frame.left + frame.width);
-  for (size_t m = 0; m < num_methods; ++m) {
-    legend.Add(chart.methods[m], [&](double sx, double sy) {
-      SetColour(cr, MethodColour(m));
-      cairo_rectangle(cr, sx + 6, sy - 6, 14, 12);
-      cairo_fill(cr);
-    });
-  }
-  frame.top = 74 + legend.ExtraHeight();
-  frame.height = chart.height - frame.top - bottom;
+  add_legend(cr, legend);
+  frame.top = 74 + legend_extra;
+  frame.height = chart.height + legend_extra - frame.top - bottom;
   if (frame.width < 50 || frame.height < 50) {
     throw InputError(path + ": the figure is too small for its labels (" + std::to_string(chart.width) +
                      " x " + std::to_string(chart.height) + ")");

@@ -105,7 +105,7 @@ struct MethodComparison {
   std::vector<std::string> methods;   // bars within a group (legend)
   Eigen::MatrixXd values;             // shapes x methods; NaN = missing
   int width = 1000;
-  int height = 460;
+  int height = 460;  // with a one-row legend; each further row adds 22
 };
 
 // Grouped bars of values(s, m), linear y axis from 0.

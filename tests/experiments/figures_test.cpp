@@ -321,7 +321,10 @@ TEST(StudyFigureTest, ABarChartLegendTooWideForOneRowWrapsInsideThePage) {
     }
   }
   EXPECT_EQ(ink_near_the_edge, 0);
-  // Below the taller legend, the mlp bars (green) still show.
+  // The legend's extra rows add to the page, so the bars keep their height.
+  EXPECT_GT(png.height, rmse.height);
+  EXPECT_EQ((png.height - rmse.height) % 22, 0);
+  // And the mlp bars (green) show.
   EXPECT_GT(CountPixels(png, [](int r, int g, int b) { return r < 70 && g > 140 && b < 70; }), 500);
   fs::remove(png_path);
 }
