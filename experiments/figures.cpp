@@ -305,26 +305,6 @@ double LegendLine(cairo_t* cr, double x, double y, const std::string& label, con
   return LegendEntry(cr, x, y, label, LineSample(cr, colour, alpha, width));
 }
 
-// A drawing context on a 1 x 1 scratch surface: text is measured on it
-// before the canvas exists, for figures whose size depends on their labels.
-class ScratchContext {
- public:
-  ScratchContext()
-      : surface_(cairo_image_surface_create(CAIRO_FORMAT_ARGB32, 1, 1)), cr_(cairo_create(surface_)) {}
-  ~ScratchContext() {
-    cairo_destroy(cr_);
-    cairo_surface_destroy(surface_);
-  }
-  ScratchContext(const ScratchContext&) = delete;
-  ScratchContext& operator=(const ScratchContext&) = delete;
-
-  cairo_t* cr() const { return cr_; }
-
- private:
-  cairo_surface_t* surface_;
-  cairo_t* cr_;
-};
-
 // `text` broken at spaces into lines at most max_width wide (a single word
 // wider than that keeps a line of its own).
 std::vector<std::string> WrapWords(cairo_t* cr, const std::string& text, double size, bool bold,
@@ -642,7 +622,7 @@ void DrawBarChart(const BarChart& chart, FigureFormat format, const std::string&
       });
     }
   };
-  const ScratchContext scratch;
+  const Canvas scratch(FigureFormat::kPng, path, 1, 1);  // never saved: measures text
   WrappingLegend measured(scratch.cr(), frame.left, 52, frame.left + frame.width, /*draw=*/false);
   add_legend(scratch.cr(), measured);
   const double legend_extra = measured.ExtraHeight();
@@ -920,7 +900,7 @@ void WriteShapeGridFigure(const ShapeGrid& grid, const std::string& path) {
   const double gap = 10, panel = grid.panel_size;
   // Column headers are wrapped to their panel's width, bottom-aligned, in a
   // font small enough (down to 8 pt) for their longest word to fit.
-  const ScratchContext scratch;
+  const Canvas scratch(FigureFormat::kPng, path, 1, 1);  // never saved: measures text
   const double header_width = panel + gap - 4;
   double header_size = 13;
   for (const std::string& method : grid.methods) {
@@ -1261,7 +1241,7 @@ void WriteCostVersusTimeFigure(const CostVersusTime& figure, const std::string& 
                  [&](double sx, double sy) { Disc(cr, sx + 13, sy, 4.0, Hex(0xffffff), ink, 1.6); });
     }
   };
-  const ScratchContext scratch;
+  const Canvas scratch(FigureFormat::kPng, path, 1, 1);  // never saved: measures text
   WrappingLegend measured(scratch.cr(), 16, 52, page_width - 16, /*draw=*/false);
   add_legend(scratch.cr(), measured);
   const double header = 70 + measured.ExtraHeight();
