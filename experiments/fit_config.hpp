@@ -118,9 +118,8 @@ struct FitConfig {
   int certify_resolution = 41;          // grid points per coordinate
 
   // The Tikhonov weight the fit uses: `tikhonov` if set, else 1 for IGK and
-  // 1e-2 for RFF and MLP. IGK's 30 x 30 narrow kernels fit the data box
-  // with large weights at 1e-2 and the map folds inside it: on LASA Angle
-  // the plain `fit --field igk` at 1e-2 is `violated` (det J -16 at
+  // 1e-2 for RFF and MLP. At 1e-2 IGK maps fold inside the data box: on
+  // LASA Angle the plain `fit --field igk` is `violated` (det J -16 at
   // (-0.45, 0.6), after the barrier's rounds); at 1, 25 of the 26
   // single-pattern shapes are `checked` (results/invertibility_k8).
   double Tikhonov() const;
