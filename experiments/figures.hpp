@@ -43,8 +43,9 @@
 //     non-finite or non-positive cost are left out; times <= 0 (a solver's
 //     iteration 0) are drawn on the left edge of the time axis. Panels are
 //     laid out `columns` to a row: the figure is
-//       columns' * panel_width  x  70 + rows * panel_height
-//     (columns' = min(columns, panels), rows = ceil(panels / columns')).
+//       columns' * panel_width  x  70 + 22 (legend rows - 1) + rows * panel_height
+//     (columns' = min(columns, panels), rows = ceil(panels / columns'); the
+//     legend wraps into rows of the figure's width).
 #include <Eigen/Core>
 #include <string>
 #include <vector>

@@ -294,10 +294,10 @@ TEST(CostVersusTimeFigureTest, ALegendTooWideForOneRowWrapsAndTheHeaderGrows) {
   CostTrace lm;
   lm.seconds = Eigen::VectorXd::LinSpaced(3, 0.1, 1.0);
   lm.cost = Eigen::VectorXd::LinSpaced(3, 3.0, 1.0);
-  // One panel is 480 wide; these labels take about three rows.
+  // One panel is 380 wide; these six labels take several rows.
+  figure.traces.resize(1);
   for (int m = 0; m < 6; ++m) {
     figure.methods.push_back("rff barrier_weight=10000 smoothness_weight=0.00" + std::to_string(m));
-    figure.traces.resize(1);
     figure.traces[0].push_back(lm);
   }
   const std::string path =
