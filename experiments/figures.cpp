@@ -662,7 +662,19 @@ void DrawBarChart(const BarChart& chart, FigureFormat format, const std::string&
     frame.y_hi = std::log10(hi);
     y_of = [frame](double v) { return frame.Y(std::log10(v)); };
   } else {
-    const double hi = max_value > 0 ? max_value * 1.08 : 1.0;
+    // The axis ends at 1.5x the 95th percentile when a few bars rise far
+    // above that (one diverged fit would flatten every other bar); those
+    // bars are cut at the top and labelled with their value.
+    std::vector<double> finite;
+    for (Eigen::Index k = 0; k < chart.values.size(); ++k) {
+      if (std::isfinite(chart.values.data()[k])) finite.push_back(chart.values.data()[k]);
+    }
+    double top = max_value;
+    if (finite.size() >= 20) {
+      std::sort(finite.begin(), finite.end());
+      top = std::min(max_value, 1.5 * finite[(finite.size() * 95) / 100]);
+    }
+    const double hi = top > 0 ? top * 1.08 : 1.0;
     ticks = NiceTicks(0.0, hi, 6);
     frame.y_lo = 0.0;
     frame.y_hi = std::max(hi, ticks.back());
@@ -691,10 +703,14 @@ void DrawBarChart(const BarChart& chart, FigureFormat format, const std::string&
       const double y0 = y_of(chart.baseline);
       // At least 1.5 units tall, so a bar at the baseline (the fastest
       // method: 1x) stays visible.
-      const double y1 = std::min(y_of(std::max(v, chart.baseline)), y0 - 1.5);
+      const double y1 = std::max(frame.top, std::min(y_of(std::max(v, chart.baseline)), y0 - 1.5));
       SetColour(cr, MethodColour(m));
       cairo_rectangle(cr, x, y1, bar * 0.92, y0 - y1);
       cairo_fill(cr);
+      if (y_of(v) < frame.top) {  // cut at the axis' end
+        cairo_set_source_rgb(cr, 0.2, 0.2, 0.2);
+        DrawText(cr, FormatNumber(v), x + bar * 0.46, frame.top - 4, 10, Align::kCentre);
+      }
     }
     cairo_set_source_rgb(cr, 0.2, 0.2, 0.2);
     DrawText(cr, chart.groups[s], frame.left + (s + 0.5) * slot + 4, frame.top + frame.height + 12, 11,

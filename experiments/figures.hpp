@@ -109,7 +109,9 @@ struct MethodComparison {
   int height = 460;  // with a one-row legend; each further row adds 22
 };
 
-// Grouped bars of values(s, m), linear y axis from 0.
+// Grouped bars of values(s, m), linear y axis from 0. With 20 or more
+// values, the axis ends at 1.5x their 95th percentile if bars rise above
+// that; such bars are cut at the top and labelled with their value.
 void WriteRmseBarChart(const MethodComparison& rmse, const std::string& path);
 // values = fit seconds; bars of values(s, m) / min_m values(s, m) on a log
 // axis, plus a last group with the geometric mean over shapes.

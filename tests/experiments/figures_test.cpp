@@ -329,6 +329,29 @@ TEST(StudyFigureTest, ABarChartLegendTooWideForOneRowWrapsInsideThePage) {
   fs::remove(png_path);
 }
 
+TEST(StudyFigureTest, OneFarOutlierIsCutAtTheAxisSoTheOtherBarsKeepTheirScale) {
+  // 8 shapes x 3 methods, values about 0.1; then one of 100.
+  MethodComparison rmse;
+  for (int s = 0; s < 8; ++s) rmse.shapes.push_back("shape" + std::to_string(s));
+  rmse.methods = {"rff", "igk", "mlp"};
+  rmse.values = Eigen::MatrixXd::Constant(8, 3, 0.1);
+  for (int s = 0; s < 8; ++s) rmse.values(s, 2) = 0.08 + 0.005 * s;
+  const std::string png_path = TempPath("rmse_outlier.png");
+  auto green_pixels = [&] {
+    WriteRmseBarChart(rmse, png_path);
+    const DecodedPng png = DecodePng(png_path);
+    EXPECT_TRUE(png.ok) << png.message;
+    return CountPixels(png, [](int r, int g, int b) { return r < 70 && g > 140 && b < 70; });
+  };
+  const int without_outlier = green_pixels();
+  rmse.values(0, 0) = 100.0;
+  const int with_outlier = green_pixels();
+  // On an axis to 100 the mlp bars (green) would keep about 0.1% of their
+  // area; cut at 1.5x the 95th percentile, they keep most of it.
+  EXPECT_GT(with_outlier, without_outlier / 2);
+  fs::remove(png_path);
+}
+
 TEST(StudyFigureTest, TheRelativeTimeChartIsValidSvgAndPng) {
   MethodComparison seconds = SmallComparison();
   seconds.values *= 1000.0;
