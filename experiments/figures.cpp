@@ -305,14 +305,20 @@ double LegendLine(cairo_t* cr, double x, double y, const std::string& label, con
   return LegendEntry(cr, x, y, label, LineSample(cr, colour, alpha, width));
 }
 
+// The words of `text`, split at whitespace.
+std::vector<std::string> Words(const std::string& text) {
+  std::vector<std::string> words;
+  std::istringstream stream(text);
+  for (std::string word; stream >> word;) words.push_back(word);
+  return words;
+}
+
 // `text` broken at spaces into lines at most max_width wide (a single word
 // wider than that keeps a line of its own).
 std::vector<std::string> WrapWords(cairo_t* cr, const std::string& text, double size, bool bold,
                                    double max_width) {
   std::vector<std::string> lines;
-  std::istringstream words(text);
-  std::string word;
-  while (words >> word) {
+  for (const std::string& word : Words(text)) {
     if (!lines.empty() && TextWidth(cr, lines.back() + " " + word, size, bold) <= max_width) {
       lines.back() += " " + word;
     } else {
@@ -326,29 +332,27 @@ std::vector<std::string> WrapWords(cairo_t* cr, const std::string& text, double 
 // Legend entries left to right from (left, y), wrapping to a new row before
 // an entry would cross `right`, so a study with many methods (whose labels
 // name every config key they differ in) keeps every entry on the page.
-// With draw = false nothing is drawn and only the rows are counted.
+// Laid out on a page that is never saved, it only measures its rows.
 class WrappingLegend {
  public:
   static constexpr double kRowHeight = 22;
 
-  WrappingLegend(cairo_t* cr, double left, double y, double right, bool draw = true)
-      : cr_(cr), draw_(draw), left_(left), right_(right), x_(left), y_(y), first_y_(y) {}
+  WrappingLegend(cairo_t* cr, double left, double y, double right)
+      : cr_(cr), left_(left), right_(right), x_(left), y_(y), first_y_(y) {}
 
   template <typename Sample>
   void Add(const std::string& label, Sample sample) {
-    const double width = 32 + TextWidth(cr_, label, 12);
-    if (x_ > left_ && x_ + width > right_) {
+    if (x_ > left_ && x_ + 32 + TextWidth(cr_, label, 12) > right_) {
       x_ = left_;
       y_ += kRowHeight;
     }
-    x_ = draw_ ? LegendEntry(cr_, x_, y_, label, sample) : x_ + width + 22;
+    x_ = LegendEntry(cr_, x_, y_, label, sample);
   }
   // The page height the rows so far take beyond the first.
   double ExtraHeight() const { return y_ - first_y_; }
 
  private:
   cairo_t* cr_;
-  bool draw_;
   double left_, right_, x_, y_, first_y_;
 };
 
@@ -623,7 +627,7 @@ void DrawBarChart(const BarChart& chart, FigureFormat format, const std::string&
     }
   };
   const Canvas scratch(FigureFormat::kPng, path, 1, 1);  // never saved: measures text
-  WrappingLegend measured(scratch.cr(), frame.left, 52, frame.left + frame.width, /*draw=*/false);
+  WrappingLegend measured(scratch.cr(), frame.left, 52, frame.left + frame.width);
   add_legend(scratch.cr(), measured);
   const double legend_extra = measured.ExtraHeight();
   Canvas canvas(format, path, chart.width, chart.height + static_cast<int>(legend_extra));
@@ -920,9 +924,7 @@ void WriteShapeGridFigure(const ShapeGrid& grid, const std::string& path) {
   const double header_width = panel + gap - 4;
   double header_size = 13;
   for (const std::string& method : grid.methods) {
-    std::istringstream words(method);
-    std::string word;
-    while (words >> word) {
+    for (const std::string& word : Words(method)) {
       header_size = std::min(header_size, 13 * header_width / TextWidth(scratch.cr(), word, 13, true));
     }
   }
@@ -1258,7 +1260,7 @@ void WriteCostVersusTimeFigure(const CostVersusTime& figure, const std::string& 
     }
   };
   const Canvas scratch(FigureFormat::kPng, path, 1, 1);  // never saved: measures text
-  WrappingLegend measured(scratch.cr(), 16, 52, page_width - 16, /*draw=*/false);
+  WrappingLegend measured(scratch.cr(), 16, 52, page_width - 16);
   add_legend(scratch.cr(), measured);
   const double header = 70 + measured.ExtraHeight();
   Canvas canvas(format, path, static_cast<int>(page_width), static_cast<int>(header + rows * figure.panel_height));
