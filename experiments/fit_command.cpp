@@ -45,6 +45,13 @@ void RunFitCommand(const FitCommandState& state, CLI::App& command) {
                            "; no model written (--allow-unstable writes it anyway)");
     }
   }
+  if (!outcome.holdout.is_null()) {
+    const nlohmann::json& mean = outcome.holdout.at("mean");
+    std::cout << "leave-one-out (each demo's rollout by the fit without it): mean RMSE "
+              << mean.at("rmse").get<double>() << ", DTW per length "
+              << mean.at("dtw_per_length").get<double>() << ", final distance "
+              << mean.at("final_distance").get<double>() << "\n";
+  }
   WriteFileAtomically(state.out_path, outcome.model.ToJson().dump(1) + "\n");
   std::cout << "model written to " << state.out_path << " (" << outcome.total_seconds
             << " s from data to model)\n";
@@ -84,6 +91,10 @@ void AddFitCommand(CLI::App& app) {
       {"atol", "CVODES absolute tolerance"},
       {"loss", "velocity | latent | trajectory"},
       {"learn_a", "learn the latent matrix A = L L^T + eps I (true | false)"},
+      {"trajectory_weight",
+       "weight of the trajectory loss added to the velocity or latent loss (0: none)"},
+      {"holdout",
+       "none | leave_one_out (also fit without each demo in turn and score its rollout)"},
       {"tikhonov", "Tikhonov regularisation weight on |theta|^2 / 2 (igk: 1 unless set)"},
       {"collocation", "collocation point layout on the enlarged box: grid | random"},
       {"collocation_points", "collocation points per coordinate"},

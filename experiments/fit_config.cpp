@@ -122,6 +122,9 @@ const std::map<std::string, KeyHandler>& Handlers() {
         [](const C& c) { return c.loss; }}},
       {"learn_a", {[](C& c, S k, S v) { c.learn_a = ParseBool(k, v); },
                    [](const C& c) { return std::string(c.learn_a ? "true" : "false"); }}},
+      {"trajectory_weight",
+       {[](C& c, S k, S v) { c.trajectory_weight = ParseReal(k, v, 0.0, false); },
+        [](const C& c) { return FormatReal(c.trajectory_weight); }}},
       {"tikhonov", {[](C& c, S k, S v) { c.tikhonov = ParseReal(k, v, 0.0, false); },
                     [](const C& c) { return FormatReal(c.Tikhonov()); }}},
       {"collocation",
@@ -157,6 +160,8 @@ const std::map<std::string, KeyHandler>& Handlers() {
                       [](const C& c) { return c.steps_rule; }}},
       {"max_steps", {[](C& c, S k, S v) { c.max_steps = static_cast<int>(ParseInteger(k, v, 1)); },
                      [](const C& c) { return std::to_string(c.max_steps); }}},
+      {"holdout", {[](C& c, S k, S v) { c.holdout = ParseChoice(k, v, {"none", "leave_one_out"}); },
+                   [](const C& c) { return c.holdout; }}},
       {"certify", {[](C& c, S k, S v) { c.certify = ParseBool(k, v); },
                    [](const C& c) { return std::string(c.certify ? "true" : "false"); }}},
       {"certify_resolution",
@@ -262,8 +267,9 @@ void FitConfig::Validate() const {
                      "barrier: set barrier_rounds > 0, barrier_schedule = from_start or "
                      "barrier_weight = 0");
   }
-  if (learn_a && loss == "trajectory") {
-    throw InputError("learn_a is not supported with loss = trajectory");
+  if (trajectory_weight > 0.0 && loss == "trajectory") {
+    throw InputError("trajectory_weight adds the trajectory loss to the velocity or latent loss; "
+                     "with loss = trajectory leave it at 0");
   }
 }
 

@@ -49,6 +49,9 @@ struct FitConfig {
   // Loss and latent dynamics.
   std::string loss = "velocity";        // velocity | latent | trajectory
   bool learn_a = false;
+  // Weight of the trajectory loss R3 added to the velocity (or latent) loss;
+  // 0: the loss alone (problems/demonstration_fit_problem.hpp).
+  double trajectory_weight = 0.0;
   // Weight of |theta|^2 / 2; unset, the field's default (Tikhonov()).
   std::optional<double> tikhonov;
   // Off-data regularisation on the enlarged box (problems/collocation.hpp):
@@ -112,6 +115,11 @@ struct FitConfig {
   int batch_blocks = 0;                 // adam; 0 = full batch
   std::uint64_t seed = 1;
   int threads = 2;
+
+  // none | leave_one_out: after the fit, each demonstration in turn is left
+  // out of a fit with the same keys, and the rollout from its own start is
+  // scored against it (FitOutcome::holdout): how the field generalises.
+  std::string holdout = "none";
 
   // The certificate of the result (experiments/certificate.hpp).
   bool certify = true;

@@ -10,6 +10,7 @@
 #include <tuple>
 #include <vector>
 
+#include "experiments/evaluation.hpp"
 #include "experiments/provenance.hpp"
 #include "integrators/errors.hpp"
 #include "problems/collocation.hpp"
@@ -90,6 +91,7 @@ SolverSummary SolveFromCurrent(const FitConfig& config, const DemonstrationSet& 
   const std::unique_ptr<Flow> flow = MakeFlow(model->flow, flow_threads);
   DemonstrationFitOptions problem_options;
   problem_options.loss = LossFromString(config.loss);
+  problem_options.trajectory_weight = config.trajectory_weight;
   problem_options.tikhonov = config.Tikhonov();
   problem_options.collocation = config.collocation;
   problem_options.collocation.seed = config.seed;
@@ -297,11 +299,52 @@ std::unique_ptr<VectorField> MakeField(const FitConfig& config, const Demonstrat
   throw InputError("unknown field '" + config.field + "'");
 }
 
+namespace {
+
+// Fits without each demonstration in turn and scores the rollout from its
+// start against it.
+nlohmann::json LeaveOneOut(const FitConfig& config, const DemonstrationSet& demos) {
+  if (demos.demos.size() < 2) {
+    throw InputError("holdout = leave_one_out needs at least 2 demonstrations (shape '" +
+                     demos.shape + "' has " + std::to_string(demos.demos.size()) + ")");
+  }
+  FitConfig held_out_config = config;
+  held_out_config.holdout = "none";
+  nlohmann::json per_demo = nlohmann::json::array();
+  std::vector<DemoMetrics> metrics;
+  for (size_t left_out = 0; left_out < demos.demos.size(); ++left_out) {
+    DemonstrationSet training = demos;
+    training.demos.erase(training.demos.begin() + static_cast<std::ptrdiff_t>(left_out));
+    const FitOutcome fit = RunFit(held_out_config, training);
+    nlohmann::json entry = {{"demo", left_out},
+                            {"fit_termination", ToString(fit.summary.termination_type)},
+                            {"verdict", fit.certificate ? fit.certificate->verdict : "none"}};
+    if (!fit.summary.IsSolutionUsable()) {
+      throw NumericalError("holdout: the fit without demo " + std::to_string(left_out) +
+                           " failed: " + fit.summary.BriefReport());
+    }
+    DemonstrationSet test = demos;
+    test.demos = {demos.demos[left_out]};
+    const EvaluationReport report = EvaluateModel(fit.model, test, config.threads);
+    entry["metrics"] = report.mean;
+    metrics.push_back(report.mean);
+    per_demo.push_back(entry);
+  }
+  return {{"per_demo", per_demo}, {"mean", MeanMetrics(metrics)}};
+}
+
+}  // namespace
+
 FitOutcome RunFit(const FitConfig& config) {
+  config.Validate();
+  return RunFit(config, LoadShape(config.shape, DataDir(config)));
+}
+
+FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations) {
   config.Validate();
   const auto start = std::chrono::steady_clock::now();
   FitOutcome outcome;
-  outcome.demonstrations = LoadShape(config.shape, DataDir(config));
+  outcome.demonstrations = std::move(demonstrations);
   const DemonstrationSet& demos = outcome.demonstrations;
   const int d = demos.Dim();
 
@@ -371,6 +414,10 @@ FitOutcome RunFit(const FitConfig& config) {
     if (!outcome.certificate) outcome.certificate = CertifyModel(model, certificate_options);
     model.provenance["certificate"] = ToJson(*outcome.certificate);
     model.provenance["certificate"]["options"] = ToJson(certificate_options);
+  }
+  if (config.holdout == "leave_one_out" && outcome.summary.IsSolutionUsable()) {
+    outcome.holdout = LeaveOneOut(config, demos);
+    model.provenance["holdout"] = outcome.holdout;
   }
   RecordRun(&model.provenance);
   return outcome;

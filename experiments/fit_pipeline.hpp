@@ -21,7 +21,11 @@
 //   6. steps_rule = bound: K raised to the smallest certified by the step
 //      bound, refitting (up to 3 times);
 //   7. certify = true: the certificate of the model (CertifyModel), also
-//      stored in the model's provenance.
+//      stored in the model's provenance;
+//   8. holdout = leave_one_out: one more fit per demonstration, on the
+//      others, with the same keys (certified as configured), scored by the
+//      rollout from the left-out demonstration's start against it; stored
+//      in FitOutcome::holdout and the provenance.
 #include <Eigen/Core>
 #include <nlohmann/json.hpp>
 #include <optional>
@@ -54,6 +58,10 @@ struct FitOutcome {
   // refit.
   Eigen::MatrixXd barrier_points_added;
   nlohmann::json barrier_refinement_log;
+  // holdout = leave_one_out: {"per_demo": [metrics of demo i's rollout by
+  // the fit without it, with that fit's verdict], "mean": metrics}; null
+  // otherwise.
+  nlohmann::json holdout;
 };
 
 std::unique_ptr<VectorField> MakeField(const FitConfig& config, const DemonstrationSet& demos);
@@ -67,5 +75,7 @@ void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOu
 // Throws InputError for bad configs or data. A solver that fails is not an
 // exception: its summary says so (termination type and message).
 FitOutcome RunFit(const FitConfig& config);
+// The same on given demonstrations (config's shape and data are not read).
+FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations);
 
 }  // namespace diffeoflow

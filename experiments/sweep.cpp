@@ -117,6 +117,9 @@ const std::vector<ColumnSource>& ResultColumns() {
       {"swept_error_area", "/evaluation/mean/swept_error_area"},
       {"final_distance", "/evaluation/mean/final_distance"},
       {"velocity_rmse", "/evaluation/velocity_rmse"},
+      {"holdout_rmse", "/holdout/mean/rmse"},
+      {"holdout_dtw_per_length", "/holdout/mean/dtw_per_length"},
+      {"holdout_final_distance", "/holdout/mean/final_distance"},
       {"integrated_rollouts", ""},
       {"evaluation_failures", ""},
       {"verdict", ""},
@@ -439,6 +442,7 @@ json RunPoint(const StudyPoint& point, const std::string& study_name, const std:
   try {
     const FitOutcome outcome = RunFit(point.config);
     result["fit_summary"] = outcome.summary;
+    result["holdout"] = outcome.holdout;
     result["warm_start_summary"] = outcome.warm_start ? json(*outcome.warm_start) : json(nullptr);
     times["fit_seconds"] = outcome.total_seconds;
     times["solver_seconds"] = outcome.summary.wall_time_seconds;
@@ -704,18 +708,40 @@ bool IsTimingOrProvenanceColumn(const std::string& column) {
 std::vector<std::string> CompareTables(const Table& a, const Table& b) {
   std::vector<std::string> differences;
   std::vector<std::pair<int, int>> shared;
+  // A column added after one table was made: a fit key behaved as its
+  // default there, so the other table must hold the default in every row;
+  // any other column must be empty (a metric the older code had not made).
+  const std::map<std::string, std::string> defaults = FitConfig().ToMap();
+  auto one_sided = [&](const Table& table, size_t column, const std::string& which) {
+    const std::string& name = table.columns[column];
+    const auto key = defaults.find(name);
+    if (key == defaults.end()) {
+      const bool empty = std::all_of(table.rows.begin(), table.rows.end(),
+                                     [&](const auto& row) { return row[column].empty(); });
+      if (!empty) differences.push_back("column '" + name + "' is only in the " + which + " table");
+      return;
+    }
+    for (size_t r = 0; r < table.rows.size(); ++r) {
+      if (table.rows[r][column] != key->second) {
+        differences.push_back("row " + std::to_string(r + 1) + ", " + name + ": '" +
+                              table.rows[r][column] + "' in the " + which +
+                              " table, where the other has no such key (default '" +
+                              key->second + "')");
+      }
+    }
+  };
   for (size_t i = 0; i < a.columns.size(); ++i) {
     if (IsTimingOrProvenanceColumn(a.columns[i])) continue;
     const int j = b.Column(a.columns[i]);
     if (j < 0) {
-      differences.push_back("column '" + a.columns[i] + "' is only in the first table");
+      one_sided(a, i, "first");
     } else {
       shared.push_back({static_cast<int>(i), j});
     }
   }
-  for (const auto& column : b.columns) {
-    if (!IsTimingOrProvenanceColumn(column) && a.Column(column) < 0) {
-      differences.push_back("column '" + column + "' is only in the second table");
+  for (size_t j = 0; j < b.columns.size(); ++j) {
+    if (!IsTimingOrProvenanceColumn(b.columns[j]) && a.Column(b.columns[j]) < 0) {
+      one_sided(b, j, "second");
     }
   }
   if (a.rows.size() != b.rows.size()) {

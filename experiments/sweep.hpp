@@ -149,8 +149,10 @@ std::string FormatMarkdown(const Table& table, const std::string& title);
 bool IsTimingOrProvenanceColumn(const std::string& column);
 // Every cell that differs between a and b, over the columns both have,
 // excluding times and provenance; rows are matched in order. Also reports
-// a differing row count or columns present in one table only. Empty when
-// the numbers are identical.
+// a differing row count or columns present in one table only, unless the
+// column is newer than the other table: a fit key holding its default in
+// every row, or another column empty in every row. Empty when the numbers
+// are identical.
 std::vector<std::string> CompareTables(const Table& a, const Table& b);
 
 // Every valid result file in dir/points (invalid or temporary files are

@@ -956,6 +956,16 @@ CvodesFlow::CvodesFlow(const CvodesFlowOptions& options) : options_(options) {
   if (!options_.IsValid(&error)) throw InputError(error);
 }
 
+void CvodesFlowStats::Accumulate(const CvodesFlowStats& other) {
+  num_blocks += other.num_blocks;
+  steps += other.steps;
+  max_block_steps = std::max(max_block_steps, other.max_block_steps);
+  rhs_evaluations += other.rhs_evaluations;
+  sensitivity_rhs_evaluations += other.sensitivity_rhs_evaluations;
+  error_test_failures += other.error_test_failures;
+  nonlinear_convergence_failures += other.nonlinear_convergence_failures;
+}
+
 void CvodesFlow::Evaluate(const VectorField& field, const Eigen::Ref<const Eigen::MatrixXd>& x,
                           const FlowRequest& request, FlowOutputs* outputs) const {
   Evaluate(field, x, request, outputs, nullptr);
@@ -964,6 +974,20 @@ void CvodesFlow::Evaluate(const VectorField& field, const Eigen::Ref<const Eigen
 void CvodesFlow::Evaluate(const VectorField& field, const Eigen::Ref<const Eigen::MatrixXd>& x,
                           const FlowRequest& request, FlowOutputs* outputs,
                           CvodesFlowStats* stats) const {
+  if (request.jacobian && request.parameter_sensitivities && !request.jacobian_sensitivities) {
+    // The augmented system carries dJ/dtheta whenever it carries J, so J and
+    // dz/dtheta come from two integrations, which together cost far less.
+    FlowRequest positions = request;
+    positions.jacobian = false;
+    Evaluate(field, x, positions, outputs, stats);
+    FlowRequest jacobian_only;
+    FlowOutputs jacobian_outputs;
+    CvodesFlowStats jacobian_stats;
+    Evaluate(field, x, jacobian_only, &jacobian_outputs, stats ? &jacobian_stats : nullptr);
+    outputs->J = std::move(jacobian_outputs.J);
+    if (stats) stats->Accumulate(jacobian_stats);
+    return;
+  }
   const int d = field.Dim();
   if (x.rows() != d) {
     throw InputError("CvodesFlow: points have " + std::to_string(x.rows()) +
@@ -1028,15 +1052,7 @@ void CvodesFlow::Evaluate(const VectorField& field, const Eigen::Ref<const Eigen
     if (integrator) integrator->Flush(outputs);
   });
   if (stats) {
-    for (const auto& s : thread_stats) {
-      stats->num_blocks += s.num_blocks;
-      stats->steps += s.steps;
-      stats->max_block_steps = std::max(stats->max_block_steps, s.max_block_steps);
-      stats->rhs_evaluations += s.rhs_evaluations;
-      stats->sensitivity_rhs_evaluations += s.sensitivity_rhs_evaluations;
-      stats->error_test_failures += s.error_test_failures;
-      stats->nonlinear_convergence_failures += s.nonlinear_convergence_failures;
-    }
+    for (const auto& s : thread_stats) stats->Accumulate(s);
   }
 }
 

@@ -148,6 +148,9 @@ struct CvodesFlowStats {
   long sensitivity_rhs_evaluations = 0;  // calls of the all-at-once sensitivity RHS
   long error_test_failures = 0;
   long nonlinear_convergence_failures = 0;
+
+  // Adds other's counters (the largest max_block_steps).
+  void Accumulate(const CvodesFlowStats& other);
 };
 
 class CvodesFlow final : public Flow {

@@ -442,7 +442,7 @@ void ExplicitRkFlow::Evaluate(const VectorField& field, const Eigen::Ref<const E
   }
   const bool want_J = request.jacobian;
   const bool want_dz = request.parameter_sensitivities;
-  const bool want_dJ = want_dz && want_J;
+  const bool want_dJ = want_dz && want_J && request.jacobian_sensitivities;
   outputs->z.resize(d, N);
   outputs->J.resize(want_J ? dd : 0, want_J ? N : 0);
   outputs->dz_dtheta.resize(want_dz ? d * N : 0, want_dz ? P : 0);

@@ -26,6 +26,10 @@ namespace diffeoflow {
 struct FlowRequest {
   bool jacobian = true;                  // fill J
   bool parameter_sensitivities = false;  // fill dz_dtheta (and dJ_dtheta if jacobian)
+  // With jacobian and parameter_sensitivities: also fill dJ_dtheta, the
+  // costliest output (d times dz_dtheta's rows); false when J is wanted
+  // only at the point, as the trajectory loss's Jacobian does.
+  bool jacobian_sensitivities = true;
 };
 
 struct FlowOutputs {

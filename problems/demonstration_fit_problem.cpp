@@ -49,20 +49,24 @@ DemonstrationFitProblem::DemonstrationFitProblem(const DemonstrationSet& demonst
   }
   if (options.points_per_block < 1) throw InputError("points_per_block must be at least 1");
   if (!(options.tikhonov >= 0.0)) throw InputError("tikhonov must be non-negative");
-  if (options.loss == Loss::kTrajectory && latent.learnable()) {
-    throw InputError("the trajectory loss does not support a learnable A");
+  if (!(options.trajectory_weight >= 0.0) || !std::isfinite(options.trajectory_weight)) {
+    throw InputError("trajectory_weight must be finite and non-negative");
+  }
+  if (options.loss == Loss::kTrajectory && options.trajectory_weight > 0.0) {
+    throw InputError("trajectory_weight adds R3 to the velocity or latent loss; with loss = "
+                     "trajectory leave it at 0");
   }
   options.collocation.Validate();
-  if (options.loss == Loss::kTrajectory) {
-    int begin = 0;
-    for (const auto& demo : demos_) {
-      blocks_.push_back({BlockKind::kData, begin, static_cast<int>(demo.x.cols())});
-      begin += static_cast<int>(demo.x.cols());
-    }
-  } else {
+  if (options.loss != Loss::kTrajectory) {
     const int N = static_cast<int>(x_.cols());
     for (int begin = 0; begin < N; begin += options.points_per_block) {
       blocks_.push_back({BlockKind::kData, begin, std::min(options.points_per_block, N - begin)});
+    }
+  }
+  if (options.loss == Loss::kTrajectory || options.trajectory_weight > 0.0) {
+    for (int demo = 0; demo < static_cast<int>(demos_.size()); ++demo) {
+      blocks_.push_back(
+          {BlockKind::kTrajectory, demo, static_cast<int>(demos_[demo].x.cols())});
     }
   }
 
@@ -133,6 +137,7 @@ int DemonstrationFitProblem::BlockSize(int block) const {
   const Block& b = blocks_[block];
   switch (b.kind) {
     case BlockKind::kData: return b.count * field_->Dim();
+    case BlockKind::kTrajectory: return b.count * field_->Dim();
     case BlockKind::kQuadratic: return field_->NumParameters();
     case BlockKind::kSmoothness: return b.count * SmoothnessRowsPerPoint();
     case BlockKind::kBarrier: return b.count;
@@ -145,6 +150,7 @@ std::string DemonstrationFitProblem::BlockName(int block) const {
   const std::string index = "[" + std::to_string(block) + "]";
   switch (b.kind) {
     case BlockKind::kData: return ToString(options_.loss) + index;
+    case BlockKind::kTrajectory: return "trajectory" + index;
     case BlockKind::kQuadratic: return "quadratic";
     case BlockKind::kSmoothness: return "smoothness" + index;
     case BlockKind::kBarrier: return "barrier" + index;
@@ -292,18 +298,12 @@ bool DemonstrationFitProblem::EvaluateBlock(int block, const double* theta, doub
         EvaluateSmoothness(Range(block), *field, residuals, wanted);
       } else if (b.kind == BlockKind::kBarrier) {
         EvaluateBarrier(Range(block), *field, residuals, wanted);
+      } else if (b.kind == BlockKind::kTrajectory) {
+        EvaluateTrajectory(b.begin, *field, latent, residuals, wanted);
+      } else if (options_.loss == Loss::kVelocity) {
+        EvaluateVelocity(Range(block), *field, latent, residuals, wanted);
       } else {
-        switch (options_.loss) {
-          case Loss::kVelocity:
-            EvaluateVelocity(Range(block), *field, latent, residuals, wanted);
-            break;
-          case Loss::kLatent:
-            EvaluateLatent(Range(block), *field, latent, residuals, wanted);
-            break;
-          case Loss::kTrajectory:
-            EvaluateTrajectory(block, *field, latent, residuals, wanted);
-            break;
-        }
+        EvaluateLatent(Range(block), *field, latent, residuals, wanted);
       }
     }
   } catch (const NumericalError&) {
@@ -354,6 +354,16 @@ bool DemonstrationFitProblem::VelocityCostAndGradientAdjoint(const std::vector<i
       case BlockKind::kData: n += blocks_[b].count; break;
       case BlockKind::kBarrier: n_barrier += blocks_[b].count; break;
       case BlockKind::kSmoothness: smoothness.push_back(b); break;
+      case BlockKind::kTrajectory: {
+        // No adjoint of the Newton inverse: J^T r of the block's Jacobian.
+        const int rows = BlockSize(b);
+        Eigen::VectorXd r(rows);
+        Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> jacobian(rows, P);
+        if (!EvaluateBlock(b, theta, r.data(), jacobian.data())) return false;
+        *cost += 0.5 * r.squaredNorm();
+        grad.noalias() += jacobian.transpose() * r;
+        break;
+      }
       case BlockKind::kQuadratic: {
         Eigen::VectorXd r(P_field);
         EvaluateQuadratic(theta, r.data(), nullptr);
@@ -556,6 +566,10 @@ void DemonstrationFitProblem::EvaluateTrajectory(int demo, const VectorField& fi
   const Demonstration& demonstration = demos_[demo];
   const int n = static_cast<int>(demonstration.x.cols());
   const int P_field = field.NumParameters();
+  const int P_latent = latent.NumParameters();
+  // R3 alone has weight 1; added to another loss, trajectory_weight.
+  const double scale =
+      options_.loss == Loss::kTrajectory ? 1.0 : std::sqrt(options_.trajectory_weight);
   Eigen::MatrixXd anchors(d, 2);
   anchors.col(0) = demonstration.x.col(0);
   anchors.col(1) = goal_;
@@ -574,20 +588,30 @@ void DemonstrationFitProblem::EvaluateTrajectory(int demo, const VectorField& fi
     w.col(j) = z_star + propagators[j] * (z0 - z_star);
   }
   const Eigen::MatrixXd x_hat = flow_.Inverse(field, w);
-  Eigen::Map<Eigen::MatrixXd>(residuals, d, n) = x_hat - demonstration.x;
+  Eigen::Map<Eigen::MatrixXd>(residuals, d, n) = scale * (x_hat - demonstration.x);
   if (!jacobian) return;
 
+  // dw - dz(x_hat) needs dz/dtheta and J at x_hat, not dJ/dtheta.
   FlowRequest full;
   full.parameter_sensitivities = true;
+  full.jacobian_sensitivities = false;
   FlowOutputs out;
   flow_.Evaluate(field, x_hat, full, &out);
-  jacobian->setZero(d * n, P_field);
+  jacobian->setZero(d * n, P_field + P_latent);
   const Eigen::MatrixXd dz0 = anchor_out.dz_dtheta.middleRows(0, d);
   const Eigen::MatrixXd dz_star = anchor_out.dz_dtheta.middleRows(d, d);
+  const Eigen::VectorXd e0 = z0 - z_star;
+  Eigen::MatrixXd dw(d, P_field + P_latent);
   for (int j = 0; j < n; ++j) {
     const Eigen::MatrixXd J = Eigen::Map<const Eigen::MatrixXd>(out.J.col(j).data(), d, d);
-    const Eigen::MatrixXd dw = dz_star + propagators[j] * (dz0 - dz_star);
-    jacobian->middleRows(d * j, d) = J.partialPivLu().solve(dw - out.dz_dtheta.middleRows(d * j, d));
+    dw.leftCols(P_field) = dz_star + propagators[j] * (dz0 - dz_star);
+    dw.leftCols(P_field) -= out.dz_dtheta.middleRows(d * j, d);
+    if (P_latent > 0) {
+      const std::vector<Eigen::MatrixXd> dpropagator =
+          latent.PropagatorDerivatives(demonstration.t[j]);
+      for (int k = 0; k < P_latent; ++k) dw.col(P_field + k) = dpropagator[k] * e0;
+    }
+    jacobian->middleRows(d * j, d) = scale * J.partialPivLu().solve(dw);
   }
 }
 

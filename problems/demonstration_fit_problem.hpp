@@ -14,8 +14,14 @@
 //   dR1/dtheta = -df/dtheta                         (NaturalGradientSystem)
 //   dR2/dtheta = dJ/dtheta xdot + A (dz - dz*) + dA e
 //   dR3/dtheta = J(x_hat)^-1 ( dz* + exp(-A t)(dz0 - dz*) - dz(x_hat) )
-// where the last line differentiates d(x_hat) = w. R3 with a learnable A is
-// not supported (it would need the derivative of exp(-A t)).
+//   dR3/dl_k   = J(x_hat)^-1 ( d exp(-A t)/dl_k (z0 - z*) )     (learnable A)
+// where the last lines differentiate d(x_hat) = w; d exp(-A t)/dl_k is
+// LatentDynamics::PropagatorDerivatives.
+//
+// Combined objective: with loss = velocity (or latent) and trajectory_weight
+// w3 > 0, R3 joins with weight w3,
+//   C = 1/2 sum |r1|^2 + w3/2 sum |r3|^2 (+ the terms below),
+// as trajectory blocks of their own beside the data blocks.
 //
 // Gradient of R1 by reverse mode (CostAndGradient, when the flow is an
 // ExplicitRkFlow and the loss is velocity): no dz/dtheta, dJ/dtheta. With
@@ -58,7 +64,8 @@
 // cof(J) at its points to the same Adjoint call.
 //
 // Blocks, in order: data (R1 and R2 split the stacked points into chunks of
-// points_per_block; R3 has one block per demonstration), "quadratic" (when
+// points_per_block), "trajectory[k]" (one per demonstration, for R3 alone or
+// with trajectory_weight > 0), "quadratic" (when
 // tikhonov > 0 or a linear field has smoothness weights), "smoothness[k]"
 // (fields that are not linear), "barrier[k]"; collocation blocks hold
 // points_per_block points each. Each block evaluates the flow on its own
@@ -88,6 +95,9 @@ Loss LossFromString(const std::string& name);
 
 struct DemonstrationFitOptions {
   Loss loss = Loss::kVelocity;
+  // Weight of R3 added to a velocity or latent loss (0: none; must be 0 when
+  // loss is trajectory, whose R3 has weight 1).
+  double trajectory_weight = 0.0;
   int points_per_block = 64;  // R1, R2
   double tikhonov = 0.0;      // weight of |theta_field|^2 / 2
   CollocationOptions collocation;  // off-data regularisation (inactive by default)
@@ -123,10 +133,10 @@ class DemonstrationFitProblem : public FitProblem {
   int NumFieldParameters() const { return field_->NumParameters(); }
 
  private:
-  enum class BlockKind { kData, kQuadratic, kSmoothness, kBarrier };
+  enum class BlockKind { kData, kTrajectory, kQuadratic, kSmoothness, kBarrier };
   struct Block {
     BlockKind kind;
-    int begin;  // first data point (kData) or collocation point
+    int begin;  // first data point (kData), demonstration (kTrajectory) or collocation point
     int count;  // points (kQuadratic: 0)
   };
   struct PointRange {

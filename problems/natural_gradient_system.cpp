@@ -73,6 +73,29 @@ Eigen::MatrixXd LatentDynamics::Propagator(double t) const {
   return eigen.eigenvectors() * decay.asDiagonal() * eigen.eigenvectors().transpose();
 }
 
+std::vector<Eigen::MatrixXd> LatentDynamics::PropagatorDerivatives(double t) const {
+  std::vector<Eigen::MatrixXd> derivatives;
+  if (!learnable_) return derivatives;
+  const int d = Dim();
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(A_);
+  const Eigen::MatrixXd& U = eigen.eigenvectors();
+  const Eigen::VectorXd& lambda = eigen.eigenvalues();
+  Eigen::MatrixXd G(d, d);
+  for (int i = 0; i < d; ++i) {
+    for (int j = 0; j < d; ++j) {
+      const double x = -t * (lambda[j] - lambda[i]);
+      const double ratio = x == 0.0 ? 1.0 : std::expm1(x) / x;
+      G(i, j) = -t * std::exp(-t * lambda[i]) * ratio;
+    }
+  }
+  derivatives.reserve(NumParameters());
+  for (int k = 0; k < NumParameters(); ++k) {
+    const Eigen::MatrixXd rotated = U.transpose() * DerivativeOfA(k) * U;
+    derivatives.push_back(U * G.cwiseProduct(rotated) * U.transpose());
+  }
+  return derivatives;
+}
+
 NaturalGradientSystem::NaturalGradientSystem(const VectorField& field, const Flow& flow,
                                              const Eigen::VectorXd& goal,
                                              const LatentDynamics& latent)

@@ -21,6 +21,7 @@
 #include <Eigen/Core>
 #include <functional>
 #include <memory>
+#include <vector>
 
 #include "integrators/flow.hpp"
 #include "integrators/vector_field.hpp"
@@ -47,6 +48,14 @@ class LatentDynamics {
   Eigen::MatrixXd DerivativeOfA(int k) const;
   // exp(-A t), through the eigendecomposition of the symmetric A.
   Eigen::MatrixXd Propagator(double t) const;
+  // d exp(-A t) / d(parameter k) for k = 0..NumParameters()-1 (empty when
+  // A is fixed): the Frechet derivative of the exponential in the direction
+  // dA/dl_k. For symmetric A = U diag(lambda) U^T it is (Daleckii-Krein)
+  //   U (G o (U^T dA U)) U^T,  G_ij = (e^{-t lambda_i} - e^{-t lambda_j}) /
+  //   (lambda_i - lambda_j),  G_ii = -t e^{-t lambda_i},
+  // with G_ij evaluated as -t e^{-t lambda_i} expm1(x) / x, x = -t (lambda_j
+  // - lambda_i), so that close eigenvalues lose no digits.
+  std::vector<Eigen::MatrixXd> PropagatorDerivatives(double t) const;
 
  private:
   void UpdateA();

@@ -54,6 +54,13 @@ INSTANTIATE_TEST_SUITE_P(
         SolverCase{"lm_velocity", {}},
         SolverCase{"lm_latent", {{"loss", "latent"}, {"iterations", "5"}}},
         SolverCase{"lm_trajectory", {{"loss", "trajectory"}, {"iterations", "5"}}},
+        SolverCase{"lm_trajectory_learned_a",
+                   {{"loss", "trajectory"}, {"learn_a", "true"}, {"iterations", "5"}}},
+        SolverCase{"lm_trajectory_cvodes",
+                   {{"loss", "trajectory"}, {"integrator", "cvodes"}, {"iterations", "3"},
+                    {"features", "50"}, {"certify", "false"}}},
+        SolverCase{"lm_velocity_and_trajectory",
+                   {{"trajectory_weight", "1"}, {"iterations", "5"}}},
         SolverCase{"adam",
                    {{"solver", "adam"}, {"warm_start", "none"}, {"features", "64"},
                     {"epochs", "100"}, {"learning_rate", "1e-2"}},
@@ -141,6 +148,57 @@ TEST(FitPipelineTest, RidgeWithSmoothnessMinimisesTheSameCostAsTheFitProblem) {
   // And the smoothness changed the solution.
   config.collocation.dv_weight = config.collocation.v_weight = 0.0;
   EXPECT_GT((RunFit(config).model.field->Parameters() - theta).norm(), 1e-3 * theta.norm());
+}
+
+// Each demo in turn: the held-out fit is RunFit on the other demos, and its
+// score is the evaluation of demo i alone.
+TEST(FitPipelineTest, LeaveOneOutScoresEachDemoByTheFitWithoutIt) {
+  FitConfig config = SmallSyntheticConfig();
+  config.features = 50;
+  config.iterations = 2;
+  config.certify = false;
+  config.holdout = "leave_one_out";
+  const FitOutcome outcome = RunFit(config);
+  const DemonstrationSet& demos = outcome.demonstrations;
+  ASSERT_TRUE(outcome.holdout.is_object());
+  const nlohmann::json& per_demo = outcome.holdout.at("per_demo");
+  ASSERT_EQ(per_demo.size(), demos.demos.size());
+  EXPECT_EQ(outcome.model.provenance.at("holdout"), outcome.holdout);
+
+  const int left_out = 2;
+  FitConfig plain = config;
+  plain.holdout = "none";
+  DemonstrationSet training = demos;
+  training.demos.erase(training.demos.begin() + left_out);
+  const FitOutcome without = RunFit(plain, training);
+  DemonstrationSet test = demos;
+  test.demos = {demos.demos[left_out]};
+  const EvaluationReport report = EvaluateModel(without.model, test, 1);
+  EXPECT_EQ(per_demo[left_out].at("metrics").at("rmse").get<double>(), report.mean.rmse);
+  // Not the training fit's score of that demo.
+  const EvaluationReport trained = EvaluateModel(outcome.model, demos, 1);
+  EXPECT_NE(report.mean.rmse, trained.per_demo[left_out].rmse);
+  double sum = 0.0;
+  for (const auto& entry : per_demo) sum += entry.at("metrics").at("rmse").get<double>();
+  EXPECT_NEAR(outcome.holdout.at("mean").at("rmse").get<double>(), sum / per_demo.size(), 1e-15);
+}
+
+TEST(FitPipelineTest, CombinedLossAddsTheTrajectoryTermToTheVelocityLoss) {
+  FitConfig config = SmallSyntheticConfig();
+  config.iterations = 0;
+  config.certify = false;
+  // No quadratic block, so that each loss's cost is its data term alone.
+  config.tikhonov = 0.0;
+  config.collocation.dv_weight = 0.0;
+  const double velocity_only = RunFit(config).summary.initial_cost;
+  config.trajectory_weight = 2.0;
+  const double combined = RunFit(config).summary.initial_cost;
+  config.trajectory_weight = 0.0;
+  config.loss = "trajectory";
+  const double trajectory_only = RunFit(config).summary.initial_cost;
+  // The same warm start: the costs add, R3 with its weight.
+  EXPECT_GT(trajectory_only, 0.0);
+  EXPECT_NEAR(combined, velocity_only + 2.0 * trajectory_only, 1e-12 * combined);
 }
 
 TEST(FitConfigTest, BadKeysAndValuesAreNamed) {

@@ -276,6 +276,30 @@ TEST(SweepTableTest, CompareTablesIgnoresTimesButNotNumbers) {
   EXPECT_FALSE(CompareTables(table, other).empty());
 }
 
+TEST(SweepTableTest, AColumnMissingFromOneTableMustHoldItsDefaultOrNothingInTheOther) {
+  const Table table = BuildTable({FakeResult(0, "", 0.3), FakeResult(1, "", 0.1)});
+  auto without = [](Table t, const std::string& column) {
+    const int c = t.Column(column);
+    t.columns.erase(t.columns.begin() + c);
+    for (auto& row : t.rows) row.erase(row.begin() + c);
+    return t;
+  };
+  // A table made before the key existed.
+  const Table older = without(table, "trajectory_weight");
+  ASSERT_EQ(table.rows[0][table.Column("trajectory_weight")], FitConfig().ToMap().at("trajectory_weight"));
+  EXPECT_TRUE(CompareTables(older, table).empty());
+  EXPECT_TRUE(CompareTables(table, older).empty());
+  Table changed = table;
+  changed.rows[1][changed.Column("trajectory_weight")] = "3";
+  const auto differences = CompareTables(older, changed);
+  ASSERT_EQ(differences.size(), 1u);
+  EXPECT_NE(differences[0].find("trajectory_weight"), std::string::npos);
+  // A result column is a difference unless it is empty in every row.
+  EXPECT_EQ(CompareTables(without(table, "rmse"), table).size(), 1u);
+  ASSERT_EQ(table.rows[0][table.Column("holdout_rmse")], "");
+  EXPECT_TRUE(CompareTables(without(table, "holdout_rmse"), table).empty());
+}
+
 TEST_F(SweepTest, WritesOneResultPerPointAndTheTables) {
   const std::string out = Path("out");
   const SweepReport report = Sweep(kSmallStudy, out);

@@ -229,7 +229,15 @@ TEST_P(CvodesFlowDimTest, RequestVariantsAgreeWithFullProblem) {
   EXPECT_EQ(sensitivities.dJ_dtheta.size(), 0);
   flow.Evaluate(field, x, FlowRequest(), &jacobian);
   EXPECT_EQ(jacobian.dz_dtheta.size(), 0);
+  FlowOutputs no_dJ;
+  request.jacobian = true;
+  request.jacobian_sensitivities = false;
+  flow.Evaluate(field, x, request, &no_dJ);
+  EXPECT_EQ(no_dJ.dJ_dtheta.size(), 0);
   const double tol = 1e3 * 1e-10;
+  EXPECT_TRUE(DerivativesNear(no_dJ.z, full.z, tol));
+  EXPECT_TRUE(DerivativesNear(no_dJ.J, full.J, tol));
+  EXPECT_TRUE(DerivativesNear(no_dJ.dz_dtheta, full.dz_dtheta, tol));
   EXPECT_TRUE(DerivativesNear(value.z, full.z, tol));
   EXPECT_TRUE(DerivativesNear(jacobian.z, full.z, tol));
   EXPECT_TRUE(DerivativesNear(jacobian.J, full.J, tol));

@@ -144,6 +144,15 @@ TEST_P(ExplicitRkFlowTest, BatchLayoutAndPointApiAgree) {
   flow.Evaluate(field, x, request, &only_z);
   EXPECT_EQ(only_z.dz_dtheta, batch.dz_dtheta);
   EXPECT_EQ(only_z.dJ_dtheta.size(), 0);
+  // J and dz/dtheta without dJ/dtheta: the same bits.
+  FlowOutputs no_dJ;
+  request.jacobian = true;
+  request.jacobian_sensitivities = false;
+  flow.Evaluate(field, x, request, &no_dJ);
+  EXPECT_EQ(no_dJ.z, batch.z);
+  EXPECT_EQ(no_dJ.J, batch.J);
+  EXPECT_EQ(no_dJ.dz_dtheta, batch.dz_dtheta);
+  EXPECT_EQ(no_dJ.dJ_dtheta.size(), 0);
 }
 
 TEST_P(ExplicitRkFlowTest, AdjointEqualsTransposedSensitivities) {

@@ -7,6 +7,7 @@
 #include <string>
 #include <vector>
 
+#include "integrators/cvodes_flow.hpp"
 #include "integrators/errors.hpp"
 #include "integrators/explicit_rk_flow.hpp"
 #include "problems/mlp_field.hpp"
@@ -52,6 +53,7 @@ DemonstrationSet SmallDemonstrations(int d) {
 struct Case {
   Loss loss;
   bool learn_a;
+  double trajectory_weight = 0.0;  // R3 added to the velocity or latent loss
 };
 
 class DemonstrationFitProblemTest : public ::testing::TestWithParam<Case> {};
@@ -69,11 +71,15 @@ TEST_P(DemonstrationFitProblemTest, BlockJacobiansMatchCentralDifferences) {
   const LatentDynamics latent = GetParam().learn_a ? LatentDynamics(L, 0.1) : LatentDynamics(d);
   DemonstrationFitOptions options;
   options.loss = GetParam().loss;
+  options.trajectory_weight = GetParam().trajectory_weight;
   options.points_per_block = 7;
   options.tikhonov = 0.3;
   const DemonstrationFitProblem problem(demos, field, flow, latent, options);
+  const bool has_trajectory = GetParam().loss == Loss::kTrajectory || GetParam().trajectory_weight > 0;
   ASSERT_EQ(problem.NumParameters(), field.NumParameters() + latent.NumParameters());
-  ASSERT_EQ(problem.NumResiduals(), d * demos.NumPoints() + field.NumParameters());
+  ASSERT_EQ(problem.NumResiduals(),
+            d * demos.NumPoints() * (GetParam().trajectory_weight > 0 ? 2 : 1) +
+                field.NumParameters());
 
   const Eigen::VectorXd theta = problem.InitialParameters();
   const int P = problem.NumParameters();
@@ -90,7 +96,7 @@ TEST_P(DemonstrationFitProblemTest, BlockJacobiansMatchCentralDifferences) {
     // h = 1e-6: truncation ~h^2 = 1e-12, rounding ~eps |r| / h ~ 1e-10; the
     // trajectory residuals carry the Newton inverse's 1e-12 error / h too,
     // ~1e-6 -> tol 1e-5 for it, 1e-7 otherwise.
-    const double tol = GetParam().loss == Loss::kTrajectory ? 1e-5 : 1e-7;
+    const double tol = has_trajectory ? 1e-5 : 1e-7;
     EXPECT_TRUE(DerivativesNear(J, CentralDifferenceJacobian(residual, theta, 1e-6), tol))
         << problem.BlockName(block);
   }
@@ -107,13 +113,68 @@ TEST_P(DemonstrationFitProblemTest, BlockJacobiansMatchCentralDifferences) {
     return Eigen::VectorXd::Constant(1, c);
   };
   EXPECT_TRUE(DerivativesNear(gradient.transpose(), CentralDifferenceJacobian(cost_of, theta, 1e-6),
-                              GetParam().loss == Loss::kTrajectory ? 1e-5 : 1e-7));
+                              has_trajectory ? 1e-5 : 1e-7));
 }
 
 INSTANTIATE_TEST_SUITE_P(Losses, DemonstrationFitProblemTest,
                          ::testing::Values(Case{Loss::kVelocity, false}, Case{Loss::kVelocity, true},
                                            Case{Loss::kLatent, false}, Case{Loss::kLatent, true},
-                                           Case{Loss::kTrajectory, false}));
+                                           Case{Loss::kTrajectory, false},
+                                           Case{Loss::kTrajectory, true},
+                                           Case{Loss::kVelocity, true, 0.7},
+                                           Case{Loss::kLatent, false, 2.0}));
+
+// R3 through CVODES is the same problem with the true flow: as rtol shrinks
+// its residuals and Jacobians (learnable A included) approach those through
+// RK4 with many steps (K = 400: global error ~h^4 ~ 4e-11), and the gap
+// falls with rtol.
+TEST(DemonstrationFitProblemTest, TrajectoryLossThroughCvodesConvergesToRk4AsRtolShrinks) {
+  const int d = 2;
+  const DemonstrationSet demos = SmallDemonstrations(d);
+  TanhTestField field(d, 3, 9, 0.4);
+  Eigen::MatrixXd L = Eigen::MatrixXd::Identity(d, d);
+  L(1, 0) = 0.2;
+  const LatentDynamics latent(L, 0.1);
+  DemonstrationFitOptions options;
+  options.loss = Loss::kTrajectory;
+  ExplicitRkFlow::Options rk_options;
+  rk_options.steps = 400;
+  rk_options.horizon = 1.0;
+  const ExplicitRkFlow rk4(rk_options);
+  const DemonstrationFitProblem reference(demos, field, rk4, latent, options);
+  const Eigen::VectorXd theta = reference.InitialParameters();
+  const int P = reference.NumParameters();
+  auto evaluate = [&](const DemonstrationFitProblem& problem, int block, Eigen::VectorXd* r,
+                      Eigen::MatrixXd* J) {
+    const int rows = problem.BlockSize(block);
+    r->resize(rows);
+    Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> J_row(rows, P);
+    ASSERT_TRUE(problem.EvaluateBlock(block, theta.data(), r->data(), J_row.data()));
+    *J = J_row;
+  };
+  std::vector<double> gaps;
+  for (double rtol : {1e-4, 1e-7, 1e-10}) {
+    CvodesFlowOptions cvodes_options;
+    cvodes_options.horizon = 1.0;
+    cvodes_options.rtol = rtol;
+    cvodes_options.atol = 1e-2 * rtol;
+    const CvodesFlow cvodes(cvodes_options);
+    const DemonstrationFitProblem problem(demos, field, cvodes, latent, options);
+    double gap = 0.0;
+    for (int block = 0; block < static_cast<int>(demos.demos.size()); ++block) {
+      Eigen::VectorXd r, r_ref;
+      Eigen::MatrixXd J, J_ref;
+      evaluate(problem, block, &r, &J);
+      evaluate(reference, block, &r_ref, &J_ref);
+      gap = std::max({gap, (r - r_ref).lpNorm<Eigen::Infinity>(),
+                      (J - J_ref).lpNorm<Eigen::Infinity>()});
+    }
+    gaps.push_back(gap);
+  }
+  EXPECT_GT(gaps[0], 10.0 * gaps[2]) << gaps[0] << " " << gaps[1] << " " << gaps[2];
+  EXPECT_GE(gaps[0], gaps[1]);
+  EXPECT_LE(gaps[2], 1e-7);
+}
 
 TEST(DemonstrationFitProblemTest, LatentResidualIsZeroForTheExactLinearSystem) {
   // With a zero field d is the identity and R2 = xdot + (x - x*): zero for
@@ -141,10 +202,11 @@ TEST(DemonstrationFitProblemTest, RejectsBadOptions) {
   options.tikhonov = -1.0;
   EXPECT_THROW(DemonstrationFitProblem(demos, field2, flow, LatentDynamics(2), options), InputError);
   options.tikhonov = 0.0;
-  options.loss = Loss::kTrajectory;
-  EXPECT_THROW(DemonstrationFitProblem(demos, field2, flow,
-                                       LatentDynamics(Eigen::MatrixXd::Identity(2, 2), 0.1), options),
-               InputError);
+  options.trajectory_weight = -1.0;
+  EXPECT_THROW(DemonstrationFitProblem(demos, field2, flow, LatentDynamics(2), options), InputError);
+  options.trajectory_weight = 1.0;
+  options.loss = Loss::kTrajectory;  // R3 twice
+  EXPECT_THROW(DemonstrationFitProblem(demos, field2, flow, LatentDynamics(2), options), InputError);
   EXPECT_THROW(LossFromString("speed"), InputError);
   EXPECT_EQ(LossFromString("trajectory"), Loss::kTrajectory);
 }
@@ -473,6 +535,27 @@ TEST(VelocityAdjointTest, GradientIsBitIdenticalForOneAndTwoFlowThreads) {
   ASSERT_TRUE(problem1.FitProblem::CostAndGradient({}, theta.data(), &cost_default,
                                                    gradient_default.data()));
   EXPECT_LE(RelativeError(gradient1, gradient_default), 1e-10);
+}
+
+TEST(VelocityAdjointTest, TrajectoryBlocksOfACombinedLossJoinTheAdjointGradient) {
+  const DemonstrationSet demos = SmallDemonstrations(2);
+  const TanhTestField field(2, 3, 9, 0.4);
+  const ExplicitRkFlow flow = AdjointTestFlow(1);
+  DemonstrationFitOptions options;
+  options.loss = Loss::kVelocity;
+  options.trajectory_weight = 0.5;
+  options.points_per_block = 5;  // 19 points: velocity blocks 0-3, trajectory 4-5
+  options.tikhonov = 0.2;
+  const DemonstrationFitProblem problem(demos, field, flow, AdjointTestLatent(true), options);
+  ASSERT_EQ(problem.NumBlocks(), 7);
+  ASSERT_EQ(problem.BlockName(4), "trajectory[4]");
+  Eigen::VectorXd theta = problem.InitialParameters();
+  for (int p = 0; p < theta.size(); ++p) theta[p] += 0.05 * std::sin(1.0 + 3.0 * p);
+  for (const std::vector<int>& blocks : std::vector<std::vector<int>>{{}, {5, 1}, {4}}) {
+    double cost = 0.0;
+    Eigen::VectorXd gradient;
+    ExpectAdjointMatchesDefault(problem, theta, blocks, 1e-13, &cost, &gradient);
+  }
 }
 
 TEST(VelocityAdjointTest, OtherLossesKeepTheDefaultPath) {

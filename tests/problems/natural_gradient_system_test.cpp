@@ -133,6 +133,49 @@ TEST(LatentDynamicsTest, PropagatorIsTheMatrixExponential) {
             1e-14);
 }
 
+// exp(-A t) is smooth in l; central differences with step 1e-5 have
+// truncation error ~h^2 |d^3 exp| ~ 1e-10 and rounding ~eps/h ~ 1e-11 here,
+// so 1e-7 (relative to the largest entry) separates a correct derivative
+// from a wrong one by orders of magnitude.
+void ExpectPropagatorDerivativesMatchCentralDifferences(const LatentDynamics& latent, double t) {
+  const int d = latent.Dim();
+  const Eigen::VectorXd l = latent.Parameters();
+  const std::vector<Eigen::MatrixXd> derivatives = latent.PropagatorDerivatives(t);
+  ASSERT_EQ(static_cast<int>(derivatives.size()), latent.NumParameters());
+  Eigen::MatrixXd analytic(d * d, l.size());
+  for (int k = 0; k < l.size(); ++k) {
+    analytic.col(k) = Eigen::Map<const Eigen::VectorXd>(derivatives[k].data(), d * d);
+  }
+  auto propagator_of = [&](const Eigen::VectorXd& p) {
+    LatentDynamics probe = latent;
+    probe.SetParameters(p);
+    const Eigen::MatrixXd E = probe.Propagator(t);
+    return Eigen::VectorXd(Eigen::Map<const Eigen::VectorXd>(E.data(), d * d));
+  };
+  EXPECT_TRUE(DerivativesNear(analytic, CentralDifferenceJacobian(propagator_of, l, 1e-5), 1e-7))
+      << "d = " << d << ", t = " << t;
+}
+
+TEST(LatentDynamicsTest, PropagatorDerivativesMatchCentralDifferences) {
+  Eigen::MatrixXd L3(3, 3);
+  L3 << 1.0, 0.0, 0.0, 0.2, 0.8, 0.0, -0.4, 0.1, 1.3;
+  ExpectPropagatorDerivativesMatchCentralDifferences(LatentDynamics(L3, 0.05), 0.7);
+  ExpectPropagatorDerivativesMatchCentralDifferences(LatentDynamics(L3, 0.05), 2.5);
+  Eigen::MatrixXd L2(2, 2);
+  L2 << 1.2, 0.0, 0.5, 0.7;
+  ExpectPropagatorDerivativesMatchCentralDifferences(LatentDynamics(L2, 0.1), 0.3);
+  // Equal eigenvalues (A = 1.001 I, the fit's starting point): the
+  // divided differences' limit, not 0/0.
+  ExpectPropagatorDerivativesMatchCentralDifferences(
+      LatentDynamics(Eigen::MatrixXd::Identity(3, 3), 1e-3), 1.1);
+  ExpectPropagatorDerivativesMatchCentralDifferences(
+      LatentDynamics(Eigen::MatrixXd::Identity(1, 1), 1e-3), 1.1);
+}
+
+TEST(LatentDynamicsTest, PropagatorDerivativesAreEmptyForAFixedA) {
+  EXPECT_TRUE(LatentDynamics(2).PropagatorDerivatives(1.0).empty());
+}
+
 TEST(LatentDynamicsTest, RejectsBadFactors) {
   Eigen::MatrixXd upper(2, 2);
   upper << 1.0, 0.5, 0.0, 1.0;
