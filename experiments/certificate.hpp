@@ -1,7 +1,7 @@
 #pragma once
-// The stability certificate of a fitted model (DESIGN.md §2, "Invertibility
-// and certificates"): an analytic sufficient condition for d to be a
-// diffeomorphism, and a numerical check on a grid over an enlarged box.
+// The stability certificate of a fitted model (docs/design.md §5): an
+// analytic sufficient condition for d to be a diffeomorphism, and a
+// numerical check on a grid over an enlarged box.
 //
 // 1. Lipschitz bounds of the field V (Euclidean norm, L = Lip(V)):
 //    RFF:  V = sum_i w_i tau_i(s),  tau_i = sqrt(2/m) cos(alpha_i^T s + beta_i),

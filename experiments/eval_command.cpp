@@ -1,4 +1,4 @@
-// diffeoflow eval: the metrics of DESIGN.md §4 for one model file, its
+// diffeoflow eval: the metrics of docs/design.md §6.4 for one model file, its
 // stability certificate (certificate.hpp) and, on request, its figure
 // (figures.hpp).
 #include <iostream>

@@ -1,5 +1,5 @@
 #pragma once
-// The evaluation of DESIGN.md §4 for one model on its shape's demonstrations.
+// The evaluation of docs/design.md §6.4 for one model on its shape's demonstrations.
 //
 // Per demo: the closed-form rollout
 //   x_hat(t) = d^-1( z* + exp(-A t) (d(x_0) - z*) )

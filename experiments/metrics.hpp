@@ -1,6 +1,6 @@
 #pragma once
 // Evaluation metrics of a reproduced trajectory against a demonstration
-// (DESIGN.md §4). Pure functions on Eigen matrices; no field or flow needed.
+// (docs/design.md §6.4). Pure functions on Eigen matrices; no field or flow needed.
 //
 // Storage: a trajectory is d x n, one column per sample, columns in time
 // order. The reference is the demonstration x_j, the reproduction is the

@@ -36,9 +36,9 @@
 // g' = DV g + dV_p (8 flops), M = D2V . g + dDV_p (16), G' = M Jt + DV G (32):
 // ~56 flops x 1800 = 0.1 MFlop; ~0.2 MFlop in all, reading s and the
 // parameter Jacobians (86 kB each) and writing s' (86 kB). Per step CVODES adds ~25 passes (Nordsieck predictor q(q+1)/2,
-// corrector, update q+1) over the point's 10806 numbers. Measured, 1645
-// points, rtol 1e-6: 54938 steps (33 per point), 83353 RHS calls, ~17 GFlop
-// of RHS; ~6 CPU-s in all (about 1/3 RHS, 1/2 vector operations).
+// corrector, update q+1) over the point's 10806 numbers. The measured step
+// and RHS counts and the time for 1645 points at rtol 1e-6 are in
+// results/benchmarks/README.md ("Flop estimates").
 //
 // Vector operations. The serial N_Vector operations CVODES uses per step
 // (linear sums, scalings, the fused linear combination and scale-add) are

@@ -1,5 +1,5 @@
 #pragma once
-// The error types of diffeoflow (STYLE.md, three tiers):
+// The error types of diffeoflow (docs/design.md §7.3, three tiers):
 //  - programmer errors assert;
 //  - bad input or configuration throws InputError, whose message names the
 //    file or key and the problem;

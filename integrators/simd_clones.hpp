@@ -8,10 +8,9 @@
 // identically: a result is the same bits on every x86-64 CPU.
 // CMake option DIFFEOFLOW_FMA=ON: clones for x86-64-v4 and x86-64-v3 (AVX2
 // + FMA) with contraction on. Faster (an f(x) query of RFF m = 900, RK4
-// K = 4 in about 16 us against 23 us on the project's VM, see
-// results/benchmarks/targets.md), but results then differ in the last bits
-// between CPUs with and without FMA, and between this build and the default
-// one.
+// K = 4: results/benchmarks/targets.md, "f(x) with fused multiply-adds"),
+// but results then differ in the last bits between CPUs with and without
+// FMA, and between this build and the default one.
 //
 // Include this header FIRST in the .cpp file: the pragma applies to the
 // functions defined after it, including the inline ones of later headers

@@ -1,8 +1,8 @@
 #pragma once
 // Off-data regularisation: terms at collocation points s_k (k = 1..n) that
 // cover the enlarged box, where there are no demonstrations, so that the
-// fitted map stays a diffeomorphism there (DESIGN.md §2, "Invertibility and
-// certificates").
+// fitted map stays a diffeomorphism there (docs/design.md §2.4, and §5 for
+// the certificate).
 //
 // Box: the data box [-0.5, 0.5]^d (LASA positions are normalised to it)
 // scaled by box_scale about its centre, the box the certificate checks.

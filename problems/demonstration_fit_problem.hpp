@@ -1,5 +1,5 @@
 #pragma once
-// The three losses of DESIGN.md §2 on a set of demonstrations, as one
+// The three losses of docs/design.md §2 on a set of demonstrations, as one
 // FitProblem over theta = [field parameters, latent parameters (L of A)].
 //
 //   velocity   (R1)  r_i  = xdot_i - f(x_i),   f = -J^-1 A (d(x) - z*)

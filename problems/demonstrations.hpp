@@ -1,5 +1,5 @@
 #pragma once
-// Demonstrated trajectories of one shape, after preprocessing (DESIGN.md §3).
+// Demonstrated trajectories of one shape, after preprocessing (docs/design.md §6.3).
 //
 // Positions are in normalised coordinates: per coordinate c,
 //   x_norm = (x_shifted - min_c) / (max_c - min_c) - 0.5,

@@ -1,5 +1,5 @@
 #pragma once
-// Inducing-state Gaussian kernel field (DESIGN.md §2):
+// Inducing-state Gaussian kernel field (docs/design.md §1.4):
 //   V(s)       = W^T k(s),     k_i(s) = exp(-l |s - c_i|^2),   e_i = s - c_i
 //   Dk_ib      = -2 l e_ib k_i
 //   D2k_ibc    = (4 l^2 e_ib e_ic - 2 l [b == c]) k_i

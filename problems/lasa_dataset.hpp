@@ -33,7 +33,7 @@ const LasaShape* FindLasaShape(const std::string& name);
 // Raw demos of one file, dataset units, validated as described above.
 std::vector<RawDemonstration> ReadLasaFile(const std::string& path);
 
-// ReadLasaFile + PreprocessLasa (DESIGN.md §3).
+// ReadLasaFile + PreprocessLasa (docs/design.md §6.3).
 DemonstrationSet LoadLasaFile(const std::string& path, const std::string& shape, bool multi_pattern,
                               const LasaPreprocessingOptions& options = LasaPreprocessingOptions());
 

@@ -1,5 +1,5 @@
 #pragma once
-// Neural-ODE generator (DESIGN.md §2): V(s) = MLP_theta(s), ELU on the hidden
+// Neural-ODE generator (docs/design.md §1.4): V(s) = MLP_theta(s), ELU on the hidden
 // layers, linear output.
 //   a_0 = s;  z_l = W_l a_{l-1} + b_l;  a_l = elu(z_l) (l < L),  V = a_L = z_L
 //   elu(z) = z (z > 0), exp(z) - 1 (z <= 0);  elu' = 1 | exp(z);  elu'' = 0 | exp(z)

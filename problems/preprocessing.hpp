@@ -1,5 +1,5 @@
 #pragma once
-// The reference LASA preprocessing (DESIGN.md §3; identical to the public
+// The reference LASA preprocessing (docs/design.md §6.3; identical to the public
 // Euclideanizing Flows loader), from raw demos in dataset units to a
 // normalised DemonstrationSet.
 //

@@ -1,5 +1,5 @@
 #pragma once
-// Random Fourier feature field (DESIGN.md §2):
+// Random Fourier feature field (docs/design.md §1.4):
 //   V(s)     = W^T tau(s),   tau_i(s) = sqrt(2/m) cos(u_i),   u_i = alpha_i^T s + beta_i
 //   Dtau_ib  = -sqrt(2/m) sin(u_i) alpha_ib
 //   D2tau_ibc= -sqrt(2/m) cos(u_i) alpha_ib alpha_ic

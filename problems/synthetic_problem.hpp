@@ -12,7 +12,7 @@
 // Jacobian (det J = 1):
 //   J = [[1 + (c k cos(k u2)) (a b cos(b y1)),  c k cos(k u2)],
 //        [a b cos(b y1),                        1           ]]
-// The true system is the natural gradient system of DESIGN.md §2 with d = phi:
+// The true system is the natural gradient system of docs/design.md §1.3 with d = phi:
 //   f(x) = -J(x)^-1 phi(x),    x(t) = phi^-1( exp(-t) phi(x0) ).
 //
 // Demonstrations: kNumDemos demos of kNumPoints samples, t_j = j kDt from 0,

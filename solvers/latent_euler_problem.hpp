@@ -1,7 +1,7 @@
 #pragma once
 // The latent (equation) loss R2 for a linear field V = W^T phi(s) (RFF, IGK;
 // W: m x d) and ONE explicit Euler step, d(x) = x + h W^T phi(x), so that
-// J(x) = I + h W^T Dphi(x) and z* = d(x*) (DESIGN.md §2, "Losses"):
+// J(x) = I + h W^T Dphi(x) and z* = d(x*) (docs/design.md §2.1, §4.2):
 //
 //   r_i = J(x_i) xdot_i + A (d(x_i) - z*)
 //       = xdot_i + A (x_i - x*) + h (W^T a_i + A W^T b_i)

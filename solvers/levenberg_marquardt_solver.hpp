@@ -29,8 +29,9 @@ enum class LinearSolverType {
   kDenseQr,               // Ceres DENSE_QR (Eigen): most accurate, slowest dense path
   kDenseNormalCholesky,   // Ceres DENSE_NORMAL_CHOLESKY: J^T J + Cholesky, exact steps
   kSparseNormalCholesky,  // Ceres SPARSE_NORMAL_CHOLESKY (SuiteSparse CHOLMOD): only for
-                          // Jacobians that are actually sparse (TOOLCHAIN.md: 22-50 s per
-                          // iteration on a dense 3300 x 1800 Jacobian)
+                          // Jacobians that are actually sparse (docs/design.md §4.3; 22-50 s
+                          // per iteration on a dense 3300 x 1800 Jacobian, measured when the
+                          // toolchain was set up, not yet in results/benchmarks)
   kCgnr,                  // Ceres CGNR, conjugate gradients on the normal equations,
                           // IDENTITY preconditioner; inexact steps
 };
@@ -47,14 +48,15 @@ struct LevenbergMarquardtOptions {
   // Default: exact steps (DENSE_NORMAL_CHOLESKY). Each LM iteration then
   // solves the damped model exactly, so iteration counts and final costs are
   // reproducible and do not depend on conditioning. CGNR (IDENTITY
-  // preconditioner) is 4x faster per iteration at P = 1800 but takes
-  // truncated steps that stall on ill-conditioned fits. Measured
-  // (solvers_benchmark, LatentEulerProblem N = 1645, RFF m = 900, lambda =
-  // 1e-3, 5090 x 1800 Jacobian): one iteration 1.4 s (dense normal Cholesky)
-  // vs 0.32 s (CGNR) vs 3.6 s (DENSE_QR); to convergence, dense normal
-  // Cholesky reached the ridge minimum (relative excess 2e-8) in 7
-  // iterations, 8.6 s, while CGNR was still 9e-4 above it after 30
-  // iterations, 66 s (its CG runs lengthen as the trust region grows).
+  // preconditioner) is faster per iteration at P = 1800 but takes
+  // truncated steps that stall on ill-conditioned fits. Measured by
+  // solvers_benchmark (LatentEulerProblem N = 1645, RFF m = 900, lambda =
+  // 1e-3, 5090 x 1800 Jacobian; the times per iteration and to convergence
+  // are in results/benchmarks/README.md, BM_LevenbergMarquardt_Iteration
+  // and BM_LevenbergMarquardt_Solve): dense normal Cholesky reached the
+  // ridge minimum (relative excess 2e-8) in 7 iterations, while CGNR was
+  // still 9e-4 above it after 30 iterations (its CG runs lengthen as the
+  // trust region grows).
   // Pick CGNR only for well-conditioned problems (e.g. larger lambda).
   LinearSolverType linear_solver = LinearSolverType::kDenseNormalCholesky;
   int num_threads = 1;                          // residual/Jacobian evaluation threads

@@ -2,7 +2,7 @@
 // Closed-form solvers for linear least-squares fits.
 //
 // 1. SolveRidge: the latent loss R2 with one explicit Euler step and a
-//    linear field (LatentEulerProblem, DESIGN.md §2). With A = I the normal
+//    linear field (LatentEulerProblem, docs/design.md §4.2). With A = I the normal
 //    equations share one m x m matrix across the d output columns:
 //
 //      (h^2 Psi^T Psi + lambda I + sum_k w_k G_k^T G_k) W = -h Psi^T Y

@@ -21,7 +21,8 @@
 //   BM_CvodesFlow_SensitivitiesM300         m = 300 (P = 600), for scaling
 // Arguments: the block size, the number of points (the first N of the 1645;
 // 0: all), max_order (0: the default 12).
-// Target (issue 3): the sensitivity pass within 10x of RK4's 392 ms, < 3.9 s.
+// Target (issue 3): the sensitivity pass within 10x of RK4's
+// (BM_Rk4Flow_Sensitivities/2; both measured in results/benchmarks/README.md).
 // Counters: CVODES steps summed over blocks and the largest per block, RHS
 // calls (one per block each), points.
 #include <benchmark/benchmark.h>
