@@ -100,9 +100,13 @@ EvaluationReport EvaluateModel(const Model& model, const DemonstrationSet& demos
   report.mean = MeanMetrics(report.per_demo);
   const Eigen::MatrixXd x = demos.StackedPositions();
   try {
-    report.velocity_rmse = VelocityRmse(demos.StackedVelocities(), system.Velocity(x));
+    const Eigen::MatrixXd x_dot = demos.StackedVelocities();
+    const Eigen::MatrixXd f = system.Velocity(x);
+    report.velocity_rmse = VelocityRmse(x_dot, f);
+    report.speed_ratio = f.colwise().norm().maxCoeff() / x_dot.colwise().norm().maxCoeff();
   } catch (const NumericalError& error) {
     report.velocity_rmse = std::numeric_limits<double>::quiet_NaN();
+    report.speed_ratio = std::numeric_limits<double>::quiet_NaN();
     report.failures.push_back(std::string("velocity on the training points: ") + error.what());
   }
   report.query_microseconds = MeasureQueryMicroseconds(model, x);
@@ -115,6 +119,8 @@ nlohmann::json ToJson(const EvaluationReport& report) {
   out["mean"] = report.mean;
   out["velocity_rmse"] = std::isfinite(report.velocity_rmse) ? nlohmann::json(report.velocity_rmse)
                                                              : nlohmann::json(nullptr);
+  out["speed_ratio"] = std::isfinite(report.speed_ratio) ? nlohmann::json(report.speed_ratio)
+                                                         : nlohmann::json(nullptr);
   out["query_microseconds"] = report.query_microseconds;
   out["rollout_methods"] = report.rollout_methods;
   out["failures"] = report.failures;
@@ -158,6 +164,10 @@ std::string FormatMetricsTable(const EvaluationReport& report) {
   row("mean", report.mean);
   std::snprintf(line, sizeof(line), "velocity RMSE on the training points: %.6g\n",
                 report.velocity_rmse);
+  table << line;
+  std::snprintf(line, sizeof(line),
+                "largest |f(x)| on the training points / largest demonstrated speed: %.4g\n",
+                report.speed_ratio);
   table << line;
   std::snprintf(line, sizeof(line), "f(x) query: %.3g us (one thread)\n", report.query_microseconds);
   table << line;

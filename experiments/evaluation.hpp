@@ -24,6 +24,10 @@ struct EvaluationReport {
   std::vector<DemoMetrics> per_demo;
   DemoMetrics mean;
   double velocity_rmse = 0.0;
+  // max_i |f(x_i)| / max_i |xdot_i| over the training points: above 1, the
+  // field commands speeds the demonstrations never showed (a controller
+  // would execute them). NaN when f is undefined at a training point.
+  double speed_ratio = 0.0;
   double query_microseconds = 0.0;
   std::vector<Eigen::MatrixXd> rollouts;  // d x n per demo
   // Per demo, "closed-form", or "integrated" where d^-1 failed (the map

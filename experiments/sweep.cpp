@@ -117,6 +117,7 @@ const std::vector<ColumnSource>& ResultColumns() {
       {"swept_error_area", "/evaluation/mean/swept_error_area"},
       {"final_distance", "/evaluation/mean/final_distance"},
       {"velocity_rmse", "/evaluation/velocity_rmse"},
+      {"speed_ratio", "/evaluation/speed_ratio"},
       {"holdout_rmse", "/holdout/mean/rmse"},
       {"holdout_dtw_per_length", "/holdout/mean/dtw_per_length"},
       {"holdout_final_distance", "/holdout/mean/final_distance"},

@@ -44,6 +44,9 @@ TEST_P(FitPipelineSolverTest, RolloutsMatchTheGroundTruth) {
   // and LM; 1.1e-3 for 100 Adam epochs from W = 0, hence its 3e-3).
   EXPECT_LE(report.mean.rmse, GetParam().rmse_tolerance) << GetParam().name;
   EXPECT_LE(report.mean.final_distance, 1e-3) << GetParam().name;
+  // The true system's speeds, so the largest commanded one is the largest
+  // demonstrated one, to the fit's accuracy.
+  EXPECT_NEAR(report.speed_ratio, 1.0, 0.1) << GetParam().name;
   for (const auto& method : report.rollout_methods) EXPECT_EQ(method, "closed-form");
 }
 
