@@ -706,55 +706,46 @@ bool IsTimingOrProvenanceColumn(const std::string& column) {
   return columns.count(column) > 0;
 }
 
-std::vector<std::string> CompareTables(const Table& a, const Table& b) {
+std::vector<std::string> CompareTables(const Table& table, const Table& reference) {
   std::vector<std::string> differences;
   std::vector<std::pair<int, int>> shared;
-  // A column added after one table was made: a fit key behaved as its
-  // default there, so the other table must hold the default in every row;
-  // any other column must be empty (a metric the older code had not made).
+  // A column the reference predates: a fit key behaved as its default when
+  // the reference was made, so the table must hold the default in every
+  // row; a metric has nothing in the reference to compare with.
   const std::map<std::string, std::string> defaults = FitConfig().ToMap();
-  auto one_sided = [&](const Table& table, size_t column, const std::string& which) {
-    const std::string& name = table.columns[column];
-    const auto key = defaults.find(name);
-    if (key == defaults.end()) {
-      const bool empty = std::all_of(table.rows.begin(), table.rows.end(),
-                                     [&](const auto& row) { return row[column].empty(); });
-      if (!empty) differences.push_back("column '" + name + "' is only in the " + which + " table");
-      return;
+  for (size_t i = 0; i < table.columns.size(); ++i) {
+    const std::string& name = table.columns[i];
+    if (IsTimingOrProvenanceColumn(name)) continue;
+    const int j = reference.Column(name);
+    if (j >= 0) {
+      shared.push_back({static_cast<int>(i), j});
+      continue;
     }
+    const auto key = defaults.find(name);
+    if (key == defaults.end()) continue;
     for (size_t r = 0; r < table.rows.size(); ++r) {
-      if (table.rows[r][column] != key->second) {
+      if (table.rows[r][i] != key->second) {
         differences.push_back("row " + std::to_string(r + 1) + ", " + name + ": '" +
-                              table.rows[r][column] + "' in the " + which +
-                              " table, where the other has no such key (default '" +
+                              table.rows[r][i] + "', where the reference predates the key (default '" +
                               key->second + "')");
       }
     }
-  };
-  for (size_t i = 0; i < a.columns.size(); ++i) {
-    if (IsTimingOrProvenanceColumn(a.columns[i])) continue;
-    const int j = b.Column(a.columns[i]);
-    if (j < 0) {
-      one_sided(a, i, "first");
-    } else {
-      shared.push_back({static_cast<int>(i), j});
+  }
+  for (const auto& column : reference.columns) {
+    if (!IsTimingOrProvenanceColumn(column) && table.Column(column) < 0) {
+      differences.push_back("column '" + column + "' is only in the reference table");
     }
   }
-  for (size_t j = 0; j < b.columns.size(); ++j) {
-    if (!IsTimingOrProvenanceColumn(b.columns[j]) && a.Column(b.columns[j]) < 0) {
-      one_sided(b, j, "second");
-    }
+  if (table.rows.size() != reference.rows.size()) {
+    differences.push_back(std::to_string(table.rows.size()) + " rows against " +
+                          std::to_string(reference.rows.size()));
   }
-  if (a.rows.size() != b.rows.size()) {
-    differences.push_back(std::to_string(a.rows.size()) + " rows against " +
-                          std::to_string(b.rows.size()));
-  }
-  const size_t rows = std::min(a.rows.size(), b.rows.size());
+  const size_t rows = std::min(table.rows.size(), reference.rows.size());
   for (size_t r = 0; r < rows; ++r) {
     for (const auto& [i, j] : shared) {
-      if (a.rows[r][i] != b.rows[r][j]) {
-        differences.push_back("row " + std::to_string(r + 1) + ", " + a.columns[i] + ": '" +
-                              a.rows[r][i] + "' against '" + b.rows[r][j] + "'");
+      if (table.rows[r][i] != reference.rows[r][j]) {
+        differences.push_back("row " + std::to_string(r + 1) + ", " + table.columns[i] + ": '" +
+                              table.rows[r][i] + "' against '" + reference.rows[r][j] + "'");
       }
     }
   }

@@ -147,13 +147,13 @@ std::string FormatMarkdown(const Table& table, const std::string& title);
 
 // Columns that are times or provenance, left out of CompareTables.
 bool IsTimingOrProvenanceColumn(const std::string& column);
-// Every cell that differs between a and b, over the columns both have,
-// excluding times and provenance; rows are matched in order. Also reports
-// a differing row count or columns present in one table only, unless the
-// column is newer than the other table: a fit key holding its default in
-// every row, or another column empty in every row. Empty when the numbers
-// are identical.
-std::vector<std::string> CompareTables(const Table& a, const Table& b);
+// Every cell that differs between table and reference (a committed one),
+// over the columns both have, excluding times and provenance; rows are
+// matched in order. Also reports a differing row count and a reference
+// column the table lacks. A table column the reference lacks (it predates
+// it) is a difference only for a fit key not at its default in some row.
+// Empty when the numbers are identical.
+std::vector<std::string> CompareTables(const Table& table, const Table& reference);
 
 // Every valid result file in dir/points (invalid or temporary files are
 // named on warnings, if given, and ignored).

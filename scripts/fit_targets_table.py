@@ -18,7 +18,7 @@ for name in ("ridge", "lm", "node"):
 
 print("# Fit targets on LASA Angle (N = 1645)\n")
 print("Made by `scripts/fit_targets.sh DATA_DIR`; metrics in normalised units "
-      "(DESIGN.md §4), rollouts from each demo's first point.\n")
+      "(docs/design.md §6.4), rollouts from each demo's first point.\n")
 print("| method | wall time end to end [s] | solver time [s] | iterations | time / iteration [s] "
       "| termination | mean RMSE | mean DTW / length | mean final distance | velocity RMSE | f(x) query [us] |")
 print("|---|---|---|---|---|---|---|---|---|---|---|")

@@ -276,7 +276,7 @@ TEST(SweepTableTest, CompareTablesIgnoresTimesButNotNumbers) {
   EXPECT_FALSE(CompareTables(table, other).empty());
 }
 
-TEST(SweepTableTest, AColumnMissingFromOneTableMustHoldItsDefaultOrNothingInTheOther) {
+TEST(SweepTableTest, ColumnsNewerThanTheReferenceAreDefaultKeysOrMetrics) {
   const Table table = BuildTable({FakeResult(0, "", 0.3), FakeResult(1, "", 0.1)});
   auto without = [](Table t, const std::string& column) {
     const int c = t.Column(column);
@@ -284,20 +284,24 @@ TEST(SweepTableTest, AColumnMissingFromOneTableMustHoldItsDefaultOrNothingInTheO
     for (auto& row : t.rows) row.erase(row.begin() + c);
     return t;
   };
-  // A table made before the key existed.
+  // A reference made before the key existed.
   const Table older = without(table, "trajectory_weight");
-  ASSERT_EQ(table.rows[0][table.Column("trajectory_weight")], FitConfig().ToMap().at("trajectory_weight"));
-  EXPECT_TRUE(CompareTables(older, table).empty());
+  ASSERT_EQ(table.rows[0][table.Column("trajectory_weight")],
+            FitConfig().ToMap().at("trajectory_weight"));
   EXPECT_TRUE(CompareTables(table, older).empty());
   Table changed = table;
   changed.rows[1][changed.Column("trajectory_weight")] = "3";
-  const auto differences = CompareTables(older, changed);
+  const auto differences = CompareTables(changed, older);
   ASSERT_EQ(differences.size(), 1u);
   EXPECT_NE(differences[0].find("trajectory_weight"), std::string::npos);
-  // A result column is a difference unless it is empty in every row.
+  // A metric the reference predates has nothing to compare with; one the
+  // reference has and the table lacks is a difference.
+  changed = table;
+  changed.rows[0][changed.Column("speed_ratio")] = "1.5";
+  EXPECT_TRUE(CompareTables(changed, without(table, "speed_ratio")).empty());
   EXPECT_EQ(CompareTables(without(table, "rmse"), table).size(), 1u);
-  ASSERT_EQ(table.rows[0][table.Column("holdout_rmse")], "");
-  EXPECT_TRUE(CompareTables(without(table, "holdout_rmse"), table).empty());
+  // So is a key the table lacks.
+  EXPECT_EQ(CompareTables(older, table).size(), 1u);
 }
 
 TEST_F(SweepTest, WritesOneResultPerPointAndTheTables) {
