@@ -4,6 +4,8 @@ project(diffeoflow VERSION 0.1.0 LANGUAGES C CXX)
 
 option(DIFFEOFLOW_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(DIFFEOFLOW_BUILD_BENCHMARKS "Build the Google Benchmark suites" ON)
+# libFuzzer targets for the file readers (fuzz/, scripts/fuzz.sh); clang only.
+option(DIFFEOFLOW_BUILD_FUZZERS "Build the libFuzzer targets (needs clang)" OFF)
 # Off: results are the same bits on every x86-64 CPU. On: faster kernels
 # whose last bits depend on the CPU (integrators/simd_clones.hpp).
 option(DIFFEOFLOW_FMA "Let the SIMD kernels fuse multiply-adds (x86-64-v3/v4 clones)" OFF)
@@ -25,6 +27,8 @@ find_package(SUNDIALS 6.4 REQUIRED CONFIG
              COMPONENTS cvodes nvecserial sunmatrixdense sunlinsoldense)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(MATIO REQUIRED IMPORTED_TARGET matio)
+# The LASA loader checks compressed MAT variables with zlib before matio reads them.
+find_package(ZLIB REQUIRED)
 find_package(nlohmann_json 3.11 REQUIRED CONFIG)
 find_package(CLI11 REQUIRED CONFIG)
 find_package(tomlplusplus REQUIRED CONFIG)
@@ -59,4 +63,8 @@ add_subdirectory(experiments)
 if(DIFFEOFLOW_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+
+if(DIFFEOFLOW_BUILD_FUZZERS)
+  add_subdirectory(fuzz)
 endif()

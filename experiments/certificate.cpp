@@ -18,6 +18,7 @@
 #include "problems/mlp_field.hpp"
 #include "problems/natural_gradient_system.hpp"
 #include "problems/rff_field.hpp"
+#include "problems/size_limits.hpp"
 
 namespace diffeoflow {
 namespace {
@@ -129,6 +130,17 @@ struct PointResult {
   double time = 0.0;
   int evaluations = 0;
 };
+
+// RK4 rollouts take horizon / dt steps each, counted as an int: the count
+// is checked before it is rounded (5e7 / 0.02 wrapped to a negative count).
+void CheckRk4Steps(const CertificateOptions& options) {
+  constexpr double kMaxRk4Steps = 1e8;
+  if (!(options.horizon / options.dt <= kMaxRk4Steps)) {
+    throw InputError("certificate options: horizon / dt = " + FormatNumber(options.horizon / options.dt) +
+                     " RK4 steps per rollout, more than the limit of 1e8 (a larger dt or a shorter "
+                     "horizon)");
+  }
+}
 
 bool UseContinuation(const CertificateOptions& options, const std::string& integrator) {
   if (options.rollout == "continuation") return true;
@@ -354,7 +366,9 @@ bool CertificateOptions::IsValid(std::string* error) const {
     return false;
   };
   if (!(box_scale > 0.0) || !std::isfinite(box_scale)) return fail("box_scale must be > 0");
-  if (resolution < 2) return fail("resolution must be >= 2");
+  if (resolution < 2 || resolution > kMaxGridPointsPerDim) {
+    return fail("resolution must be in [2, " + std::to_string(kMaxGridPointsPerDim) + "]");
+  }
   if (!(goal_tolerance > 0.0)) return fail("goal_tolerance must be > 0");
   if (!(horizon > 0.0) || !std::isfinite(horizon)) return fail("horizon must be > 0");
   if (!(dt > 0.0) || !std::isfinite(dt)) return fail("dt must be > 0");
@@ -529,7 +543,9 @@ RolloutResult CertificateRollout(const Model& model, const Eigen::VectorXd& x0,
   PointResult point;
   RolloutResult result;
   result.x.resize(x0.size());
-  CheckPoint(options, UseContinuation(options, model.flow.integrator), model.goal, worker, x0,
+  const bool continuation = UseContinuation(options, model.flow.integrator);
+  if (!continuation) CheckRk4Steps(options);
+  CheckPoint(options, continuation, model.goal, worker, x0,
              &point, result.x.data());
   result.status = point.status;
   result.time = point.time;
@@ -564,6 +580,12 @@ Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
   c.integrator = model.flow.integrator;
   c.field = model.field->Name();
   const bool continuation = UseContinuation(options, c.integrator);
+  if (!continuation) CheckRk4Steps(options);
+  if (std::pow(static_cast<double>(options.resolution), d) > kMaxCertificateGridPoints) {
+    throw InputError("certificate options: resolution^d = " + std::to_string(options.resolution) + "^" +
+                     std::to_string(d) + " grid points, more than the limit of " +
+                     FormatNumber(kMaxCertificateGridPoints));
+  }
   c.rollout = continuation ? "continuation" : "rk4";
   c.lipschitz_bound = FieldLipschitzBound(*model.field);
   std::ostringstream why;

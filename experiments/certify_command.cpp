@@ -8,6 +8,7 @@
 #include "experiments/commands.hpp"
 #include "experiments/provenance.hpp"
 #include "integrators/errors.hpp"
+#include "problems/size_limits.hpp"
 
 namespace diffeoflow {
 namespace {
@@ -20,6 +21,10 @@ struct CertifyCommandState {
 };
 
 void RunCertifyCommand(const CertifyCommandState& state) {
+  if (!state.json_path.empty()) {
+    RequireWritableOutputPath(state.json_path);
+    RequireDistinctFiles(state.json_path, state.model_path, "the model file");
+  }
   const Model model = Model::Load(state.model_path);
   const Certificate certificate = CertifyModel(model, state.options);
   std::cout << FormatCertificateReport(certificate) << "model " << state.model_path << "\n";
@@ -52,7 +57,7 @@ void AddCertifyCommand(CLI::App& app) {
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
   command->add_option("--resolution", state->options.resolution, "grid points per coordinate")
-      ->check(CLI::Range(2, 100000))
+      ->check(CLI::Range(2, kMaxGridPointsPerDim))
       ->capture_default_str();
   command->add_option("--horizon", state->options.horizon, "rollout time")
       ->check(CLI::PositiveNumber)
@@ -73,7 +78,7 @@ void AddCertifyCommand(CLI::App& app) {
       ->capture_default_str();
   command->add_option("--json", state->json_path, "write the certificate as JSON");
   command->add_option("--threads", state->options.threads, "threads over grid points")
-      ->check(CLI::PositiveNumber)
+      ->check(CLI::Range(1, kMaxThreads))
       ->capture_default_str();
   command->add_flag("--allow-unstable", state->allow_unstable,
                     "exit 0 even when the certificate is violated");

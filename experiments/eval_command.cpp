@@ -4,6 +4,8 @@
 #include <iostream>
 #include <memory>
 #include <optional>
+#include <utility>
+#include <vector>
 
 #include "experiments/atomic_file.hpp"
 #include "experiments/certificate.hpp"
@@ -12,6 +14,7 @@
 #include "experiments/figures.hpp"
 #include "experiments/provenance.hpp"
 #include "integrators/errors.hpp"
+#include "problems/size_limits.hpp"
 #include "problems/shape_catalog.hpp"
 
 namespace diffeoflow {
@@ -36,6 +39,21 @@ void RunEvalCommand(EvalCommandState state) {
   std::string error;
   if (!state.no_certify && !state.certificate_options.IsValid(&error)) {
     throw InputError("eval: certificate options: " + error);
+  }
+  // Every output is checked before minutes of work, and they are written
+  // together at the end or not at all.
+  std::vector<std::pair<std::string, const char*>> outputs;
+  for (const auto& [path, flag] : {std::pair<const std::string&, const char*>{state.json_path, "--json"},
+                                   {state.rollouts_path, "--rollouts"},
+                                   {state.plot_path, "--plot"}}) {
+    if (path.empty()) continue;
+    RequireWritableOutputPath(path);
+    RequireDistinctFiles(path, state.model_path, "the model file");
+    for (const auto& [other, other_flag] : outputs) {
+      if (other == path) throw InputError(std::string(flag) + " and " + other_flag + " name the same file " + path);
+      RequireDistinctFiles(path, other, std::string("the ") + other_flag + " output");
+    }
+    outputs.push_back({path, flag});
   }
   const Model model = Model::Load(state.model_path);
   if (!state.plot_path.empty() && model.goal.size() != 2) {
@@ -62,6 +80,7 @@ void RunEvalCommand(EvalCommandState state) {
     std::cout << "certificate: not computed (--no-certify)\n";
   }
 
+  OutputTransaction outputs_together;
   if (!state.json_path.empty()) {
     nlohmann::json out = ToJson(report);
     out["model"] = state.model_path;
@@ -83,8 +102,9 @@ void RunEvalCommand(EvalCommandState state) {
     ModelFigureOptions options;
     options.note = certificate ? "certificate: " + certificate->VerdictLine() : "certificate: not computed";
     WriteModelFigure(model, demos, report, state.plot_path, options);
-    std::cout << "figure written to " << state.plot_path << "\n";
   }
+  outputs_together.Commit();
+  if (!state.plot_path.empty()) std::cout << "figure written to " << state.plot_path << "\n";
   // Last, so the files above are complete and record the verdict either way.
   if (certificate && certificate->verdict == "violated" && !state.allow_unstable) {
     throw NumericalError(certificate->VerdictLine());
@@ -115,13 +135,13 @@ void AddEvalCommand(CLI::App& app) {
                       "streamlines of f and contours of |d(x) - z*|");
   command->add_option("--certify-resolution", state->certificate_options.resolution,
                       "certificate grid points per coordinate")
-      ->check(CLI::Range(2, 100000))
+      ->check(CLI::Range(2, kMaxGridPointsPerDim))
       ->capture_default_str();
   command->add_flag("--no-certify", state->no_certify, "skip the certificate");
   command->add_flag("--allow-unstable", state->allow_unstable,
                     "exit 0 even when the certificate is violated");
   command->add_option("--threads", state->threads, "threads for the flow and the certificate")
-      ->check(CLI::PositiveNumber)
+      ->check(CLI::Range(1, kMaxThreads))
       ->capture_default_str();
   command->callback([state] { RunEvalCommand(*state); });
 }

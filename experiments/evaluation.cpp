@@ -77,6 +77,11 @@ double MeasureQueryMicroseconds(const Model& model, const Eigen::MatrixXd& point
 Model CopyModel(const Model& model) { return Model::FromJson(model.ToJson(), "model"); }
 
 EvaluationReport EvaluateModel(const Model& model, const DemonstrationSet& demos, int num_threads) {
+  if (model.goal.size() != demos.Dim()) {
+    throw InputError("the model has dimension d = " + std::to_string(model.goal.size()) +
+                     " but the demonstrations of '" + demos.shape + "' (" + demos.source +
+                     ") have d = " + std::to_string(demos.Dim()));
+  }
   EvaluationReport report;
   const std::unique_ptr<Flow> flow = MakeFlow(model.flow, num_threads);
   const NaturalGradientSystem system(*model.field, *flow, model.goal, model.latent);

@@ -29,8 +29,17 @@ void RunFitCommand(const FitCommandState& state, CLI::App& command) {
   if (!state.config_path.empty()) ApplyTomlFile(state.config_path, &config);
   for (const auto& key : FitConfig::Keys()) {
     // Flags override the file; only flags actually given count.
-    if (command.count(FlagName(key)) > 0) config.SetKey(key, state.flags.at(key));
+    if (command.count(FlagName(key)) > 0) {
+      try {
+        config.SetKey(key, state.flags.at(key));
+      } catch (const InputError& error) {
+        throw InputError(FlagName(key) + ": " + error.what());
+      }
+    }
   }
+  // The output is checked before the fit, not after minutes of work.
+  RequireWritableOutputPath(state.out_path);
+  if (!state.config_path.empty()) RequireDistinctFiles(state.out_path, state.config_path, "the config file");
   const FitOutcome outcome = RunFit(config);
   if (outcome.warm_start) std::cout << "warm start: " << outcome.warm_start->BriefReport() << "\n";
   std::cout << "fit: " << outcome.summary.BriefReport() << "\n";

@@ -3,10 +3,13 @@
 #include <charconv>
 #include <cmath>
 #include <functional>
+#include <limits>
 #include <sstream>
 #include <toml++/toml.h>
 
 #include "integrators/errors.hpp"
+#include "problems/checked_input.hpp"
+#include "problems/size_limits.hpp"
 
 namespace diffeoflow {
 namespace {
@@ -16,17 +19,12 @@ namespace {
   throw InputError("key '" + key + "': expected " + expected + ", got '" + value + "'");
 }
 
-long long ParseInteger(const std::string& key, const std::string& value, long long min) {
-  long long parsed = 0;
-  const char* end = value.data() + value.size();
-  const auto [ptr, ec] = std::from_chars(value.data(), end, parsed);
-  if (ec != std::errc() || ptr != end || parsed < min) {
-    BadValue(key, value, "an integer >= " + std::to_string(min));
-  }
-  return parsed;
+int ParseInt(const std::string& key, const std::string& value, int min, int max) {
+  return static_cast<int>(ParseCheckedInteger(value, min, max, "key '" + key + "'"));
 }
 
-double ParseReal(const std::string& key, const std::string& value, double min, bool strict) {
+double ParseReal(const std::string& key, const std::string& value, double min, bool strict,
+                 double max = std::numeric_limits<double>::max()) {
   std::size_t used = 0;
   double parsed = 0.0;
   try {
@@ -34,9 +32,11 @@ double ParseReal(const std::string& key, const std::string& value, double min, b
   } catch (const std::exception&) {
     BadValue(key, value, "a number");
   }
-  if (used != value.size() || !std::isfinite(parsed) || parsed < min || (strict && parsed == min)) {
+  if (used != value.size() || !std::isfinite(parsed) || parsed < min || (strict && parsed == min) ||
+      parsed > max) {
     std::ostringstream expected;
     expected << "a finite number " << (strict ? "> " : ">= ") << min;
+    if (max < std::numeric_limits<double>::max()) expected << " and <= " << max;
     BadValue(key, value, expected.str());
   }
   return parsed;
@@ -58,12 +58,15 @@ bool ParseBool(const std::string& key, const std::string& value) {
   BadValue(key, value, "true or false");
 }
 
-std::vector<int> ParseIntegerList(const std::string& key, const std::string& value) {
+std::vector<int> ParseLayerList(const std::string& key, const std::string& value) {
   std::vector<int> list;
   std::stringstream stream(value);
   std::string item;
   while (std::getline(stream, item, ',')) {
-    list.push_back(static_cast<int>(ParseInteger(key, item, 1)));
+    if (list.size() == static_cast<size_t>(kMaxHiddenLayers)) {
+      BadValue(key, value, "at most " + std::to_string(kMaxHiddenLayers) + " layer sizes");
+    }
+    list.push_back(ParseInt(key, item, 1, kMaxLayerWidth));
   }
   if (list.empty()) BadValue(key, value, "a comma-separated list of positive integers");
   return list;
@@ -95,7 +98,7 @@ const std::map<std::string, KeyHandler>& Handlers() {
       {"data", {[](C& c, S, S v) { c.data_dir = v; }, [](const C& c) { return c.data_dir; }}},
       {"field", {[](C& c, S k, S v) { c.field = ParseChoice(k, v, {"rff", "igk", "mlp"}); },
                  [](const C& c) { return c.field; }}},
-      {"features", {[](C& c, S k, S v) { c.features = static_cast<int>(ParseInteger(k, v, 1)); },
+      {"features", {[](C& c, S k, S v) { c.features = ParseInt(k, v, 1, kMaxFeatures); },
                     [](const C& c) { return std::to_string(c.features); }}},
       {"width", {[](C& c, S k, S v) { c.width = ParseReal(k, v, 0.0, true); },
                  [](const C& c) { return FormatReal(c.width); }}},
@@ -104,14 +107,14 @@ const std::map<std::string, KeyHandler>& Handlers() {
         [](const C& c) { return c.rff_frequencies; }}},
       {"igk_margin", {[](C& c, S k, S v) { c.igk_margin = ParseReal(k, v, 0.0, false); },
                       [](const C& c) { return FormatReal(c.igk_margin); }}},
-      {"mlp_hidden", {[](C& c, S k, S v) { c.mlp_hidden = ParseIntegerList(k, v); },
+      {"mlp_hidden", {[](C& c, S k, S v) { c.mlp_hidden = ParseLayerList(k, v); },
                       [](const C& c) { return JoinIntegers(c.mlp_hidden); }}},
       {"integrator",
        {[](C& c, S k, S v) { c.integrator = ParseChoice(k, v, {"euler", "rk4", "cvodes"}); },
         [](const C& c) { return c.integrator; }}},
-      {"steps", {[](C& c, S k, S v) { c.steps = static_cast<int>(ParseInteger(k, v, 1)); },
+      {"steps", {[](C& c, S k, S v) { c.steps = ParseInt(k, v, 1, kMaxSteps); },
                  [](const C& c) { return std::to_string(c.steps); }}},
-      {"horizon", {[](C& c, S k, S v) { c.horizon = ParseReal(k, v, 0.0, true); },
+      {"horizon", {[](C& c, S k, S v) { c.horizon = ParseReal(k, v, kMinHorizon, false, kMaxHorizon); },
                    [](const C& c) { return FormatReal(c.horizon); }}},
       {"rtol", {[](C& c, S k, S v) { c.rtol = ParseReal(k, v, 0.0, true); },
                 [](const C& c) { return FormatReal(c.rtol); }}},
@@ -128,7 +131,7 @@ const std::map<std::string, KeyHandler>& Handlers() {
        {[](C& c, S k, S v) { c.collocation.layout = ParseChoice(k, v, {"grid", "random"}); },
         [](const C& c) { return c.collocation.layout; }}},
       {"collocation_points",
-       {[](C& c, S k, S v) { c.collocation.points_per_dim = static_cast<int>(ParseInteger(k, v, 2)); },
+       {[](C& c, S k, S v) { c.collocation.points_per_dim = ParseInt(k, v, 2, kMaxGridPointsPerDim); },
         [](const C& c) { return std::to_string(c.collocation.points_per_dim); }}},
       {"collocation_box_scale",
        {[](C& c, S k, S v) { c.collocation.box_scale = ParseReal(k, v, 0.0, true); },
@@ -145,22 +148,22 @@ const std::map<std::string, KeyHandler>& Handlers() {
       {"det_floor", {[](C& c, S k, S v) { c.collocation.det_floor = ParseReal(k, v, 0.0, true); },
                      [](const C& c) { return FormatReal(c.collocation.det_floor); }}},
       {"barrier_rounds",
-       {[](C& c, S k, S v) { c.barrier_rounds = static_cast<int>(ParseInteger(k, v, 0)); },
+       {[](C& c, S k, S v) { c.barrier_rounds = ParseInt(k, v, 0, kMaxIterations); },
         [](const C& c) { return std::to_string(c.barrier_rounds); }}},
       {"barrier_check_points",
-       {[](C& c, S k, S v) { c.barrier_check_points = static_cast<int>(ParseInteger(k, v, 2)); },
+       {[](C& c, S k, S v) { c.barrier_check_points = ParseInt(k, v, 2, kMaxGridPointsPerDim); },
         [](const C& c) { return std::to_string(c.barrier_check_points); }}},
       {"barrier_schedule",
        {[](C& c, S k, S v) { c.barrier_schedule = ParseChoice(k, v, {"on_demand", "from_start"}); },
         [](const C& c) { return c.barrier_schedule; }}},
       {"steps_rule", {[](C& c, S k, S v) { c.steps_rule = ParseChoice(k, v, {"fixed", "bound"}); },
                       [](const C& c) { return c.steps_rule; }}},
-      {"max_steps", {[](C& c, S k, S v) { c.max_steps = static_cast<int>(ParseInteger(k, v, 1)); },
+      {"max_steps", {[](C& c, S k, S v) { c.max_steps = ParseInt(k, v, 1, kMaxSteps); },
                      [](const C& c) { return std::to_string(c.max_steps); }}},
       {"certify", {[](C& c, S k, S v) { c.certify = ParseBool(k, v); },
                    [](const C& c) { return std::string(c.certify ? "true" : "false"); }}},
       {"certify_resolution",
-       {[](C& c, S k, S v) { c.certify_resolution = static_cast<int>(ParseInteger(k, v, 2)); },
+       {[](C& c, S k, S v) { c.certify_resolution = ParseInt(k, v, 2, kMaxGridPointsPerDim); },
         [](const C& c) { return std::to_string(c.certify_resolution); }}},
       {"solver", {[](C& c, S k, S v) { c.solver = ParseChoice(k, v, {"ridge", "lm", "adam"}); },
                   [](const C& c) { return c.solver; }}},
@@ -168,7 +171,7 @@ const std::map<std::string, KeyHandler>& Handlers() {
                       [](const C& c) { return c.warm_start; }}},
       {"ridge_lambda", {[](C& c, S k, S v) { c.ridge_lambda = ParseReal(k, v, 0.0, false); },
                         [](const C& c) { return FormatReal(c.ridge_lambda); }}},
-      {"iterations", {[](C& c, S k, S v) { c.iterations = static_cast<int>(ParseInteger(k, v, 0)); },
+      {"iterations", {[](C& c, S k, S v) { c.iterations = ParseInt(k, v, 0, kMaxIterations); },
                       [](const C& c) { return std::to_string(c.iterations); }}},
       {"linear_solver",
        {[](C& c, S k, S v) {
@@ -176,16 +179,16 @@ const std::map<std::string, KeyHandler>& Handlers() {
               k, v, {"dense_qr", "dense_normal_cholesky", "sparse_normal_cholesky", "cgnr"});
         },
         [](const C& c) { return c.linear_solver; }}},
-      {"epochs", {[](C& c, S k, S v) { c.epochs = static_cast<int>(ParseInteger(k, v, 0)); },
+      {"epochs", {[](C& c, S k, S v) { c.epochs = ParseInt(k, v, 0, kMaxIterations); },
                   [](const C& c) { return std::to_string(c.epochs); }}},
       {"learning_rate", {[](C& c, S k, S v) { c.learning_rate = ParseReal(k, v, 0.0, true); },
                          [](const C& c) { return FormatReal(c.learning_rate); }}},
       {"batch_blocks",
-       {[](C& c, S k, S v) { c.batch_blocks = static_cast<int>(ParseInteger(k, v, 0)); },
+       {[](C& c, S k, S v) { c.batch_blocks = ParseInt(k, v, 0, std::numeric_limits<int>::max()); },
         [](const C& c) { return std::to_string(c.batch_blocks); }}},
-      {"seed", {[](C& c, S k, S v) { c.seed = static_cast<std::uint64_t>(ParseInteger(k, v, 0)); },
+      {"seed", {[](C& c, S k, S v) { c.seed = ParseCheckedUnsigned(v, std::numeric_limits<std::uint64_t>::max(), "key '" + k + "'"); },
                 [](const C& c) { return std::to_string(c.seed); }}},
-      {"threads", {[](C& c, S k, S v) { c.threads = static_cast<int>(ParseInteger(k, v, 1)); },
+      {"threads", {[](C& c, S k, S v) { c.threads = ParseInt(k, v, 1, kMaxThreads); },
                    [](const C& c) { return std::to_string(c.threads); }}},
   };
   return handlers;
@@ -268,9 +271,10 @@ void FitConfig::Validate() const {
 }
 
 void ApplyTomlFile(const std::string& path, FitConfig* config) {
+  const std::string text = ReadInputFile(path, kMaxTextFileBytes, "config file");
   toml::table table;
   try {
-    table = toml::parse_file(path);
+    table = toml::parse(text, path);
   } catch (const toml::parse_error& error) {
     std::ostringstream message;
     message << path << ": " << error.description() << " (line " << error.source().begin.line

@@ -321,6 +321,12 @@ FitOutcome RunFit(const FitConfig& config) {
   if (config.solver != "ridge" && config.warm_start == "ridge") {
     if (LinearField* linear = AsLinear(model.field.get())) {
       outcome.warm_start = RidgeSolve(config, demos, linear, &model.latent);
+      // LM from a failed ridge solve starts from whatever it left (zeros or
+      // non-finite weights) and can end at a map that certifies trivially.
+      if (!outcome.warm_start->IsSolutionUsable()) {
+        throw NumericalError("the ridge warm start failed (" + outcome.warm_start->BriefReport() +
+                             "); no model written");
+      }
     }
   } else if (config.solver != "ridge" && config.warm_start != "none") {
     const Model start_model = Model::Load(config.warm_start);

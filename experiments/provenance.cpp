@@ -12,6 +12,7 @@
 
 #include "diffeoflow_version.hpp"
 #include "integrators/errors.hpp"
+#include "problems/checked_input.hpp"
 
 namespace diffeoflow {
 namespace {
@@ -80,10 +81,7 @@ std::string Sha256(const std::string& bytes) {
 }
 
 std::string Sha256OfFile(const std::string& path) {
-  std::ifstream file(path, std::ios::binary);
-  if (!file) throw InputError(path + ": cannot read the file to hash it");
-  const std::string bytes((std::istreambuf_iterator<char>(file)), std::istreambuf_iterator<char>());
-  return Sha256(bytes);
+  return Sha256(ReadInputFile(path, kMaxJsonFileBytes, "file to hash"));
 }
 
 nlohmann::json MachineDescription() {

@@ -349,7 +349,10 @@ StudyFigureReport WriteStudyFigures(const std::string& sweep_dir, const StudyFig
         report.missing_models.push_back(where + "no saved model (the study did not set save_models)");
         continue;
       }
-      const fs::path model_path = fs::path(sweep_dir) / model_file;
+      // From the key (checked against the point's file name when it was
+      // read), not from model_file: the folder is untrusted input.
+      const fs::path model_path =
+          fs::path(sweep_dir) / "models" / (result.value("key", "") + ".json");
       if (!fs::is_regular_file(model_path)) {
         report.missing_models.push_back(where + model_path.string() + " not found");
         continue;

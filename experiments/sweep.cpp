@@ -12,8 +12,10 @@
 #include <fstream>
 #include <iostream>
 #include <iterator>
+#include <limits>
 #include <map>
 #include <mutex>
+#include <new>
 #include <set>
 #include <sstream>
 #include <thread>
@@ -25,6 +27,7 @@
 #include "experiments/fit_pipeline.hpp"
 #include "experiments/provenance.hpp"
 #include "integrators/errors.hpp"
+#include "problems/checked_input.hpp"
 #include "problems/shape_catalog.hpp"
 
 namespace diffeoflow {
@@ -54,17 +57,69 @@ std::vector<std::string> TomlArrayToTexts(const std::string& where, const toml::
   return texts;
 }
 
-std::string ReadText(const std::string& path) {
-  std::ifstream file(path, std::ios::binary);
-  if (!file) throw InputError(path + ": cannot read the file");
-  return std::string((std::istreambuf_iterator<char>(file)), std::istreambuf_iterator<char>());
-}
-
 std::string PointPath(const std::string& dir, const std::string& key) {
   return (fs::path(dir) / "points" / (key + ".json")).string();
 }
 
+// Relative to the sweep folder. Always made from the key, never read from
+// a point file: a shared sweep folder is untrusted input.
 std::string ModelPath(const std::string& key) { return "models/" + key + ".json"; }
+
+// A point key is a SHA-256 in hex (PointKey); any other file name in
+// points/ is not a result, and a key read from a file is never a path.
+bool IsPointKey(const std::string& text) {
+  return text.size() == 64 && std::all_of(text.begin(), text.end(), [](char c) {
+           return (c >= '0' && c <= '9') || (c >= 'a' && c <= 'f');
+         });
+}
+
+const json* Member(const json& document, const char* key) {
+  const auto it = document.find(key);
+  return it == document.end() ? nullptr : &*it;
+}
+
+// Why a stored point document cannot be used (empty when it can): the
+// members that the table, the log and the restart read, with their types,
+// so that no later read of them can throw.
+std::string PointDocumentProblem(const json& document, const std::string& expected_key) {
+  if (!document.is_object()) return "not a JSON object";
+  const json* format = Member(document, "format");
+  if (format == nullptr || *format != kSweepPointFormat) return "not a sweep point file";
+  const json* key = Member(document, "key");
+  if (key == nullptr || *key != expected_key) return "its key does not match its file name";
+  const json* status = Member(document, "status");
+  if (status == nullptr || (*status != "ok" && *status != "failed")) return "no status ok or failed";
+  for (const char* name : {"study", "error", "model_file", "verdict"}) {
+    const json* member = Member(document, name);
+    if (member != nullptr && !member->is_string()) return std::string("'") + name + "' is not a string";
+  }
+  const json* index = Member(document, "index");
+  if (index != nullptr && !(index->is_number_integer() && *index >= 0 &&
+                            *index <= std::numeric_limits<int>::max())) {
+    return "'index' is not a point index";
+  }
+  for (const char* name : {"config", "times"}) {
+    const json* member = Member(document, name);
+    if (member != nullptr && !member->is_object()) return std::string("'") + name + "' is not an object";
+  }
+  return "";
+}
+
+// The stored point at `path` and its text, or the reason it cannot be used.
+std::optional<std::pair<std::string, json>> ReadPointFile(const std::string& path,
+                                                          const std::string& expected_key,
+                                                          std::string* problem) {
+  try {
+    std::string text = ReadInputFile(path, kMaxJsonFileBytes, "point file");
+    json document = ParseJsonText(text, path);
+    *problem = PointDocumentProblem(document, expected_key);
+    if (!problem->empty()) return std::nullopt;
+    return std::make_pair(std::move(text), std::move(document));
+  } catch (const InputError& error) {
+    *problem = error.what();
+    return std::nullopt;
+  }
+}
 
 // The keys that identify a point to a reader: shape, the grid axes, seed.
 std::string PointLabel(const Study& study, const StudyPoint& point) {
@@ -203,11 +258,11 @@ struct StoredResult {
 std::vector<StoredResult> ReadStoredResults(const std::string& dir, std::ostream* warnings) {
   const fs::path points = fs::path(dir) / "points";
   std::vector<StoredResult> results;
-  if (!fs::is_directory(points)) return results;
+  std::error_code error;
+  if (!fs::is_directory(points, error)) return results;
   std::vector<fs::path> files;
-  for (const auto& entry : fs::directory_iterator(points)) {
-    if (entry.is_regular_file()) files.push_back(entry.path());
-  }
+  for (const auto& entry : fs::directory_iterator(points, error)) files.push_back(entry.path());
+  if (error) throw InputError(points.string() + ": cannot list the folder (" + error.message() + ")");
   std::sort(files.begin(), files.end());
   for (const fs::path& file : files) {
     const std::string name = file.filename().string();
@@ -215,19 +270,17 @@ std::vector<StoredResult> ReadStoredResults(const std::string& dir, std::ostream
       if (warnings) *warnings << "ignoring " << file.string() << " (temporary file of an interrupted run)\n";
       continue;
     }
-    if (file.extension() != ".json") {
+    if (file.extension() != ".json" || !IsPointKey(file.stem().string())) {
       if (warnings) *warnings << "ignoring " << file.string() << " (not a result file)\n";
       continue;
     }
-    const std::string text = ReadText(file.string());
-    json document = json::parse(text, nullptr, /*allow_exceptions=*/false);
-    if (document.is_discarded() || !document.is_object() ||
-        document.value("format", "") != kSweepPointFormat ||
-        document.value("key", "") != file.stem().string() || !document.contains("status")) {
-      if (warnings) *warnings << "ignoring " << file.string() << " (not a complete result file)\n";
+    std::string problem;
+    auto point = ReadPointFile(file.string(), file.stem().string(), &problem);
+    if (!point) {
+      if (warnings) *warnings << "ignoring " << file.string() << " (" << problem << ")\n";
       continue;
     }
-    results.push_back({file.string(), text, std::move(document)});
+    results.push_back({file.string(), std::move(point->first), std::move(point->second)});
   }
   return results;
 }
@@ -245,9 +298,12 @@ std::string TableTitle(const std::vector<json>& results) {
 // ---------------------------------------------------------------- studies
 
 int Study::NumPoints() const {
+  // Capped while multiplying, so that no grid can overflow the count.
   long long count = static_cast<long long>(shapes.size()) * static_cast<long long>(seeds.size());
-  for (const auto& [key, values] : grid) count *= static_cast<long long>(values.size());
-  return static_cast<int>(count);
+  for (const auto& [key, values] : grid) {
+    count = std::min<long long>(count, kMaxStudyPoints + 1) * static_cast<long long>(values.size());
+  }
+  return static_cast<int>(std::min<long long>(count, kMaxStudyPoints + 1));
 }
 
 std::vector<StudyPoint> Study::Expand() const {
@@ -373,6 +429,13 @@ Study ParseStudy(const std::string& toml_text, const std::string& source) {
   }
   if (study.shapes.empty()) study.shapes = {study.fixed.shape};
   if (study.seeds.empty()) study.seeds = {std::to_string(study.fixed.seed)};
+  if (study.NumPoints() > kMaxStudyPoints) {
+    std::string product = std::to_string(study.shapes.size()) + " shapes x " +
+                          std::to_string(study.seeds.size()) + " seeds";
+    for (const auto& [axis, values] : study.grid) product += " x " + std::to_string(values.size()) + " " + axis;
+    throw InputError(source + ": [grid]: " + product + " points, more than the limit of " +
+                     std::to_string(kMaxStudyPoints) + " per study (split it into several studies)");
+  }
   const std::vector<std::string> known = ShapeNames();
   for (const auto& shape : study.shapes) {
     if (std::find(known.begin(), known.end(), shape) == known.end()) {
@@ -391,7 +454,9 @@ Study ParseStudy(const std::string& toml_text, const std::string& source) {
   return study;
 }
 
-Study LoadStudy(const std::string& path) { return ParseStudy(ReadText(path), path); }
+Study LoadStudy(const std::string& path) {
+  return ParseStudy(ReadInputFile(path, kMaxTextFileBytes, "study file"), path);
+}
 
 json CanonicalPointConfig(const FitConfig& config) {
   json canonical = config.ToJson();
@@ -411,11 +476,10 @@ ShardSpec ShardSpec::Parse(const std::string& text) {
   if (slash == std::string::npos) throw bad();
   ShardSpec shard;
   try {
-    size_t used_i = 0, used_n = 0;
-    shard.index = std::stoi(text.substr(0, slash), &used_i);
-    shard.count = std::stoi(text.substr(slash + 1), &used_n);
-    if (used_i != slash || used_n != text.size() - slash - 1) throw bad();
-  } catch (const std::logic_error&) {
+    constexpr int kMax = std::numeric_limits<int>::max();
+    shard.index = static_cast<int>(ParseCheckedInteger(text.substr(0, slash), 0, kMax, "--shard"));
+    shard.count = static_cast<int>(ParseCheckedInteger(text.substr(slash + 1), 1, kMax, "--shard"));
+  } catch (const InputError&) {
     throw bad();
   }
   if (shard.count < 1 || shard.index < 0 || shard.index >= shard.count) throw bad();
@@ -463,6 +527,9 @@ json RunPoint(const StudyPoint& point, const std::string& study_name, const std:
     result["evaluation"] = ToJson(report);
     result["status"] = "ok";
     result["error"] = "";
+  } catch (const std::bad_alloc&) {
+    result["status"] = "failed";
+    result["error"] = "out of memory (the point's sizes are too large for this machine)";
   } catch (const std::exception& error) {
     result["status"] = "failed";
     result["error"] = error.what();
@@ -474,18 +541,10 @@ json RunPoint(const StudyPoint& point, const std::string& study_name, const std:
 }
 
 std::optional<json> ReadPointResult(const std::string& path, const std::string& expected_key) {
-  std::ifstream file(path, std::ios::binary);
-  if (!file) return std::nullopt;
-  const std::string text((std::istreambuf_iterator<char>(file)), std::istreambuf_iterator<char>());
-  json document = json::parse(text, nullptr, /*allow_exceptions=*/false);
-  if (document.is_discarded() || !document.is_object() ||
-      document.value("format", "") != kSweepPointFormat ||
-      document.value("key", "") != expected_key) {
-    return std::nullopt;
-  }
-  const std::string status = document.value("status", "");
-  if (status != "ok" && status != "failed") return std::nullopt;
-  return document;
+  std::string problem;
+  auto point = ReadPointFile(path, expected_key, &problem);
+  if (!point) return std::nullopt;
+  return std::move(point->second);
 }
 
 // ---------------------------------------------------------------- tables
@@ -493,6 +552,30 @@ std::optional<json> ReadPointResult(const std::string& path, const std::string& 
 int Table::Column(const std::string& name) const {
   const auto it = std::find(columns.begin(), columns.end(), name);
   return it == columns.end() ? -1 : static_cast<int>(it - columns.begin());
+}
+
+std::vector<std::string> TableColumns() {
+  std::vector<std::string> columns = {"study", "index", "point", "status"};
+  const std::vector<std::string> config_columns = ConfigColumns();
+  columns.insert(columns.end(), config_columns.begin(), config_columns.end());
+  for (const auto& column : ResultColumns()) columns.push_back(column.name);
+  return columns;
+}
+
+void ValidateTableOptions(const TableOptions& options) {
+  const std::set<std::string> allowed = {"certified", "checked", "violated", kNoVerdict};
+  for (const auto& verdict : options.verdicts) {
+    if (allowed.count(verdict) == 0) {
+      throw InputError("--verdict: unknown verdict '" + verdict +
+                       "' (expected certified, checked, violated or none)");
+    }
+  }
+  if (!options.sort_by.empty()) {
+    const auto columns = TableColumns();
+    if (std::find(columns.begin(), columns.end(), options.sort_by) == columns.end()) {
+      throw InputError("--sort-by: unknown column '" + options.sort_by + "'");
+    }
+  }
 }
 
 Table BuildTable(const std::vector<json>& results) {
@@ -504,10 +587,8 @@ Table BuildTable(const std::vector<json>& results) {
     return ka < kb;
   });
   Table table;
-  table.columns = {"study", "index", "point", "status"};
+  table.columns = TableColumns();
   const std::vector<std::string> config_columns = ConfigColumns();
-  table.columns.insert(table.columns.end(), config_columns.begin(), config_columns.end());
-  for (const auto& column : ResultColumns()) table.columns.push_back(column.name);
   for (const json* result : sorted) {
     std::vector<std::string> row = {CellText(At(*result, "/study")), CellText(At(*result, "/index")),
                                     CellText(At(*result, "/key")), CellText(At(*result, "/status"))};
@@ -534,16 +615,10 @@ Table BuildTable(const std::vector<json>& results) {
 }
 
 Table FilterAndSortTable(const Table& table, const TableOptions& options) {
+  ValidateTableOptions(options);
   Table out;
   out.columns = table.columns;
   const int verdict_column = table.Column("verdict");
-  const std::set<std::string> allowed = {"certified", "checked", "violated", kNoVerdict};
-  for (const auto& verdict : options.verdicts) {
-    if (allowed.count(verdict) == 0) {
-      throw InputError("--verdict: unknown verdict '" + verdict +
-                       "' (expected certified, checked, violated or none)");
-    }
-  }
   for (const auto& row : table.rows) {
     if (options.verdicts.empty() ||
         std::find(options.verdicts.begin(), options.verdicts.end(), row[verdict_column]) !=
@@ -761,6 +836,7 @@ SweepReport RunSweep(const Study& study, const std::string& study_text,
                      const SweepOptions& options, std::ostream* log) {
   if (options.jobs < 1) throw InputError("--jobs must be >= 1");
   if (options.out_dir.empty()) throw InputError("--out: the output folder is empty");
+  ValidateTableOptions(options.table);
   const auto start = Clock::now();
   const std::vector<StudyPoint> points = study.Expand();
   std::error_code error;
@@ -881,15 +957,20 @@ SweepReport RunSweep(const Study& study, const std::string& study_text,
 MergeReport MergeSweeps(const std::vector<std::string>& dirs, const std::string& out_dir,
                         const TableOptions& options, std::ostream* warnings) {
   if (dirs.empty()) throw InputError("merge: no folders given");
+  ValidateTableOptions(options);
+  // Every input is checked before the output folder is made.
+  for (const auto& dir : dirs) {
+    std::error_code error;
+    if (!fs::is_directory(fs::path(dir) / "points", error)) {
+      throw InputError(dir + ": not a sweep folder (no points/ in it)");
+    }
+  }
   MergeReport report;
   std::error_code error;
   fs::create_directories(fs::path(out_dir) / "points", error);
   if (error) throw InputError(out_dir + ": cannot create the output folder (" + error.message() + ")");
   std::map<std::string, StoredResult> by_key;
   for (const auto& dir : dirs) {
-    if (!fs::is_directory(fs::path(dir) / "points")) {
-      throw InputError(dir + ": not a sweep folder (no points/ in it)");
-    }
     for (auto& stored : ReadStoredResults(dir, warnings)) {
       const std::string key = stored.document.value("key", "");
       if (by_key.count(key) > 0) {
@@ -906,13 +987,22 @@ MergeReport MergeSweeps(const std::vector<std::string>& dirs, const std::string&
       // The model first, so that a copied point has its model whenever the
       // source had it (committed results keep their points but not their
       // models, which a rerun makes).
-      const std::string model_file = stored.document.value("model_file", "");
-      const fs::path source = fs::path(stored.path).parent_path().parent_path() / model_file;
-      if (!model_file.empty() && fs::is_regular_file(source)) {
-        fs::create_directories((fs::path(out_dir) / model_file).parent_path());
-        WriteFileAtomically((fs::path(out_dir) / model_file).string(), ReadText(source.string()));
-      } else if (!model_file.empty() && warnings) {
-        *warnings << "no model " << source.string() << " for " << stored.path << "\n";
+      // Where the model is read and written follows from the key (a
+      // checked file name), never from the point file's model_file.
+      const bool has_model = stored.document.value("model_file", "") != "";
+      const fs::path source = fs::path(stored.path).parent_path().parent_path() / ModelPath(key);
+      const fs::path destination = fs::path(out_dir) / ModelPath(key);
+      if (has_model) {
+        std::string model;
+        try {
+          model = ReadInputFile(source.string(), kMaxJsonFileBytes, "model file");
+        } catch (const InputError& error) {
+          if (warnings) *warnings << "no model for " << stored.path << ": " << error.what() << "\n";
+        }
+        if (!model.empty()) {
+          fs::create_directories(destination.parent_path());
+          WriteFileAtomically(destination.string(), model);
+        }
       }
       WriteFileAtomically(target, stored.text);
       ++report.copied;

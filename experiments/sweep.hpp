@@ -60,6 +60,8 @@
 namespace diffeoflow {
 
 inline constexpr const char* kSweepPointFormat = "diffeoflow-sweep-point-1";
+// Points per study (shapes x grid x seeds), checked before any is made.
+inline constexpr int kMaxStudyPoints = 100000;
 
 struct StudyPoint {
   int index = 0;
@@ -131,6 +133,11 @@ struct TableOptions {
 // without data), the mean metrics, the certificate, the fit summary, the
 // times, the provenance, error. Rows sorted by (study, index, key).
 Table BuildTable(const std::vector<nlohmann::json>& results);
+// The columns of BuildTable's tables, in order.
+std::vector<std::string> TableColumns();
+// Throws InputError for an unknown verdict or --sort-by column, so that a
+// sweep rejects them before it runs.
+void ValidateTableOptions(const TableOptions& options);
 // Filters by verdict, then sorts stably by a column (numbers numerically,
 // empty cells last, otherwise text order). Throws InputError on an unknown
 // column or verdict.

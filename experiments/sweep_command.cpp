@@ -3,14 +3,13 @@
 #include <unistd.h>
 
 #include <filesystem>
-#include <fstream>
 #include <iostream>
-#include <iterator>
 #include <memory>
 
 #include "experiments/commands.hpp"
 #include "experiments/sweep.hpp"
 #include "integrators/errors.hpp"
+#include "problems/checked_input.hpp"
 
 namespace diffeoflow {
 namespace {
@@ -42,14 +41,8 @@ void AddTableFlags(CLI::App* command, TableFlags* flags) {
       ->check(CLI::ExistingFile);
 }
 
-std::string ReadFile(const std::string& path) {
-  std::ifstream file(path, std::ios::binary);
-  if (!file) throw InputError(path + ": cannot read the file");
-  return std::string((std::istreambuf_iterator<char>(file)), std::istreambuf_iterator<char>());
-}
-
 void CompareWith(const Table& table, const std::string& path) {
-  const Table reference = ParseCsv(ReadFile(path), path);
+  const Table reference = ParseCsv(ReadInputFile(path, kMaxJsonFileBytes, "table"), path);
   // The written table went through CSV once too: compare like with like.
   const Table written = ParseCsv(FormatCsv(table), "the new table");
   const std::vector<std::string> differences = CompareTables(written, reference);
@@ -76,9 +69,10 @@ struct SweepCommandState {
 };
 
 void RunSweepCommand(const SweepCommandState& state) {
-  const std::string text = ReadFile(state.config_path);
+  const std::string text = ReadInputFile(state.config_path, kMaxTextFileBytes, "study file");
   const Study study = ParseStudy(text, state.config_path);
   const ShardSpec shard = ShardSpec::Parse(state.shard);
+  ValidateTableOptions(state.table.Options());
   if (state.dry_run) {
     const auto points = study.Expand();
     int in_shard = 0;

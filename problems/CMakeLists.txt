@@ -3,4 +3,4 @@ add_library(diffeoflow_problems STATIC ${DIFFEOFLOW_PROBLEMS_SOURCES})
 add_library(diffeoflow::problems ALIAS diffeoflow_problems)
 target_link_libraries(diffeoflow_problems
   PUBLIC diffeoflow::integrators nlohmann_json::nlohmann_json
-  PRIVATE PkgConfig::MATIO)
+  PRIVATE PkgConfig::MATIO ZLIB::ZLIB)

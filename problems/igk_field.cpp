@@ -20,17 +20,17 @@ class IgkWorkspace final : public LinearField::FeatureWorkspace {
 
 void CheckL(double l) {
   if (!(l > 0.0) || !std::isfinite(l)) {
-    throw InputError("IgkField: kernel width l must be positive and finite, got " +
+    throw InputError("IGK field: kernel width l must be positive and finite, got " +
                      std::to_string(l));
   }
 }
 
 int CentreCount(const Eigen::MatrixXd& centres) {
   if (centres.rows() < 1 || centres.cols() < 1) {
-    throw InputError("IgkField: centres must be m x d with m, d >= 1, got " +
+    throw InputError("IGK field: centres must be m x d with m, d >= 1, got " +
                      std::to_string(centres.rows()) + " x " + std::to_string(centres.cols()));
   }
-  if (!centres.allFinite()) throw InputError("IgkField: centres must be finite");
+  if (!centres.allFinite()) throw InputError("IGK field: centres must be finite");
   return static_cast<int>(centres.rows());
 }
 
@@ -39,26 +39,26 @@ int CentreCount(const Eigen::MatrixXd& centres) {
 Eigen::MatrixXd IgkGrid::Centres() const {
   const Eigen::Index d = lower.size();
   if (d < 1 || upper.size() != d || static_cast<Eigen::Index>(counts.size()) != d) {
-    throw InputError("IgkField grid: lower, upper and counts must have the same length >= 1 (got " +
+    throw InputError("IGK grid: lower, upper and counts must have the same length >= 1 (got " +
                      std::to_string(lower.size()) + ", " + std::to_string(upper.size()) + ", " +
                      std::to_string(counts.size()) + ")");
   }
   if (!(margin >= 0.0) || !std::isfinite(margin)) {
-    throw InputError("IgkField grid: margin must be >= 0, got " + std::to_string(margin));
+    throw InputError("IGK grid: margin must be >= 0, got " + std::to_string(margin));
   }
   long m = 1;
   for (Eigen::Index b = 0; b < d; ++b) {
     if (!(upper[b] > lower[b]) || !std::isfinite(lower[b]) || !std::isfinite(upper[b])) {
-      throw InputError("IgkField grid: coordinate " + std::to_string(b) +
+      throw InputError("IGK grid: coordinate " + std::to_string(b) +
                        " needs finite lower < upper, got [" + std::to_string(lower[b]) + ", " +
                        std::to_string(upper[b]) + "]");
     }
     if (counts[b] < 1) {
-      throw InputError("IgkField grid: coordinate " + std::to_string(b) +
+      throw InputError("IGK grid: coordinate " + std::to_string(b) +
                        " needs at least one point, got " + std::to_string(counts[b]));
     }
     m *= counts[b];
-    if (m > 100000000) throw InputError("IgkField grid: more than 1e8 centres");
+    if (m > 100000000) throw InputError("IGK grid: more than 1e8 centres");
   }
   Eigen::MatrixXd centres(m, d);
   long stride = 1;

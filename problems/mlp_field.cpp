@@ -7,6 +7,7 @@
 #include <string>
 
 #include "integrators/errors.hpp"
+#include "problems/size_limits.hpp"
 
 namespace diffeoflow {
 
@@ -56,19 +57,31 @@ class MlpField::MlpWorkspace final : public VectorField::Workspace {
 
 MlpField::MlpField(std::vector<int> layers, std::uint64_t seed)
     : layers_(std::move(layers)), seed_(seed) {
-  if (layers_.size() < 2) {
-    throw InputError("MlpField: layers needs at least [d, d], got " +
+  if (layers_.size() < 2 || layers_.size() > static_cast<size_t>(kMaxHiddenLayers) + 2) {
+    throw InputError("MLP layer sizes: expected [d, hidden..., d] with at most " +
+                     std::to_string(kMaxHiddenLayers) + " hidden layers, got " +
                      std::to_string(layers_.size()) + " sizes");
   }
   for (size_t l = 0; l < layers_.size(); ++l) {
-    if (layers_[l] < 1) {
-      throw InputError("MlpField: layer " + std::to_string(l) + " has size " +
-                       std::to_string(layers_[l]) + " (must be >= 1)");
+    const int max = l == 0 || l + 1 == layers_.size() ? kMaxDim : kMaxLayerWidth;
+    if (layers_[l] < 1 || layers_[l] > max) {
+      throw InputError("MLP layer sizes: layer " + std::to_string(l) + " has size " +
+                       std::to_string(layers_[l]) + ", expected 1 to " + std::to_string(max));
     }
   }
   if (layers_.front() != layers_.back()) {
-    throw InputError("MlpField: the output size " + std::to_string(layers_.back()) +
+    throw InputError("MLP layer sizes: the output size " + std::to_string(layers_.back()) +
                      " must equal the input size " + std::to_string(layers_.front()));
+  }
+  // Counted in 64 bits and checked before theta_ is sized: the products of
+  // wide layers overflow int.
+  long long count = 0;
+  for (size_t l = 1; l < layers_.size(); ++l) {
+    count += static_cast<long long>(layers_[l]) * (layers_[l - 1] + 1);
+  }
+  if (count > kMaxFieldParameters) {
+    throw InputError("MLP layer sizes: " + std::to_string(count) + " parameters, more than the limit of " +
+                     std::to_string(kMaxFieldParameters));
   }
   int P = 0;
   for (size_t l = 1; l < layers_.size(); ++l) {

@@ -1,14 +1,18 @@
 #include "problems/model.hpp"
 
-#include <fstream>
+#include <cmath>
+#include <cstdint>
+#include <limits>
 #include <sstream>
 
 #include "integrators/cvodes_flow.hpp"
 #include "integrators/errors.hpp"
 #include "integrators/explicit_rk_flow.hpp"
+#include "problems/checked_input.hpp"
 #include "problems/igk_field.hpp"
 #include "problems/mlp_field.hpp"
 #include "problems/rff_field.hpp"
+#include "problems/size_limits.hpp"
 
 namespace diffeoflow {
 namespace {
@@ -30,11 +34,16 @@ class Reader {
 
   double Real() const {
     if (!node_.is_number()) Fail("a number");
-    return node_.get<double>();
+    const double value = node_.get<double>();
+    if (!std::isfinite(value)) Fail("a finite number");
+    return value;
   }
-  long long Integer() const {
-    if (!node_.is_number_integer()) Fail("an integer");
-    return node_.get<long long>();
+  long long Integer(long long min, long long max) const {
+    return JsonInteger(node_, min, max, "key '" + path_ + "'");
+  }
+  std::uint64_t Unsigned() const {
+    if (node_.is_number_unsigned()) return node_.get<std::uint64_t>();
+    return static_cast<std::uint64_t>(Integer(0, std::numeric_limits<long long>::max()));
   }
   bool Boolean() const {
     if (!node_.is_boolean()) Fail("true or false");
@@ -44,8 +53,11 @@ class Reader {
     if (!node_.is_string()) Fail("a string");
     return node_.get<std::string>();
   }
-  Eigen::VectorXd Vector() const {
+  Eigen::VectorXd Vector(long long max_size) const {
     if (!node_.is_array()) Fail("an array of numbers");
+    if (static_cast<long long>(node_.size()) > max_size) {
+      Fail("at most " + std::to_string(max_size) + " numbers, got " + std::to_string(node_.size()));
+    }
     Eigen::VectorXd v(node_.size());
     for (size_t i = 0; i < node_.size(); ++i) {
       if (!node_[i].is_number()) Fail("an array of numbers");
@@ -54,12 +66,19 @@ class Reader {
     if (!v.allFinite()) Fail("finite numbers");
     return v;
   }
-  Eigen::MatrixXd Matrix() const {
+  Eigen::MatrixXd Matrix(long long max_rows, long long max_cols) const {
     if (!node_.is_array() || node_.empty()) Fail("a non-empty array of rows");
+    if (static_cast<long long>(node_.size()) > max_rows) {
+      Fail("at most " + std::to_string(max_rows) + " rows, got " + std::to_string(node_.size()));
+    }
     const size_t cols = node_[0].is_array() ? node_[0].size() : 0;
+    if (static_cast<long long>(cols) > max_cols) {
+      Fail("rows of at most " + std::to_string(max_cols) + " numbers, got " + std::to_string(cols));
+    }
     Eigen::MatrixXd m(node_.size(), cols);
     for (size_t r = 0; r < node_.size(); ++r) {
-      const Eigen::VectorXd row = Reader(node_[r], path_ + "[" + std::to_string(r) + "]").Vector();
+      const Eigen::VectorXd row =
+          Reader(node_[r], path_ + "[" + std::to_string(r) + "]").Vector(max_cols);
       if (static_cast<size_t>(row.size()) != cols) Fail("rows of equal length");
       m.row(static_cast<Eigen::Index>(r)) = row.transpose();
     }
@@ -84,7 +103,7 @@ json MatrixToJson(const Eigen::MatrixXd& m) {
 }
 
 void SetWeights(const Reader& field, VectorField* target) {
-  const Eigen::VectorXd weights = field.At("weights").Vector();
+  const Eigen::VectorXd weights = field.At("weights").Vector(kMaxFieldParameters);
   if (weights.size() != target->NumParameters()) {
     field.At("weights").Fail(std::to_string(target->NumParameters()) + " weights, got " +
                              std::to_string(weights.size()));
@@ -142,17 +161,23 @@ std::unique_ptr<VectorField> FieldFromJson(const json& node) {
   const std::string type = field.At("type").String();
   std::unique_ptr<VectorField> result;
   if (type == "rff") {
-    result = std::make_unique<RffField>(field.At("alpha").Matrix(), field.At("beta").Vector(),
-                                        field.At("l").Real(),
-                                        static_cast<std::uint64_t>(field.At("seed").Integer()),
+    result = std::make_unique<RffField>(field.At("alpha").Matrix(kMaxFeatures, kMaxDim),
+                                        field.At("beta").Vector(kMaxFeatures), field.At("l").Real(),
+                                        field.At("seed").Unsigned(),
                                         RffConventionFromString(field.At("convention").String()));
   } else if (type == "igk") {
-    result = std::make_unique<IgkField>(field.At("centres").Matrix(), field.At("l").Real());
+    result = std::make_unique<IgkField>(field.At("centres").Matrix(kMaxFeatures, kMaxDim),
+                                        field.At("l").Real());
   } else if (type == "mlp") {
     const Reader layers = field.At("layers");
+    const Eigen::VectorXd values = layers.Vector(kMaxHiddenLayers + 2);
     std::vector<int> sizes;
-    for (double size : layers.Vector()) sizes.push_back(static_cast<int>(size));
-    result = std::make_unique<MlpField>(sizes, static_cast<std::uint64_t>(field.At("seed").Integer()));
+    for (Eigen::Index l = 0; l < values.size(); ++l) {
+      const long long max = l == 0 || l + 1 == values.size() ? kMaxDim : kMaxLayerWidth;
+      sizes.push_back(static_cast<int>(
+          JsonInteger(values[l], 1, max, "key 'field.layers[" + std::to_string(l) + "]'")));
+    }
+    result = std::make_unique<MlpField>(sizes, field.At("seed").Unsigned());
   } else {
     field.At("type").Fail("rff, igk or mlp, got '" + type + "'");
   }
@@ -186,36 +211,43 @@ Model Model::FromJson(const json& node, const std::string& source) {
   try {
     const Reader root(node, "");
     if (root.At("format").String() != "diffeoflow-model") root.At("format").Fail("'diffeoflow-model'");
-    const long long version = root.At("version").Integer();
+    const long long version = root.At("version").Integer(0, std::numeric_limits<int>::max());
     if (version != kModelFormatVersion) {
       root.At("version").Fail("version " + std::to_string(kModelFormatVersion) + ", got " +
                               std::to_string(version));
     }
     Model model;
     model.shape = root.At("shape").String();
+    (void)root.At("field");  // names the key when it is missing
     model.field = FieldFromJson(node.at("field"));
     const int d = model.field->Dim();
-    if (root.At("dim").Integer() != d) root.At("dim").Fail("the field's dimension " + std::to_string(d));
+    if (root.At("dim").Integer(1, kMaxDim) != d) root.At("dim").Fail("the field's dimension " + std::to_string(d));
 
     const Reader flow = root.At("flow");
     model.flow.integrator = flow.At("integrator").String();
-    model.flow.steps = static_cast<int>(flow.At("steps").Integer());
+    model.flow.steps = static_cast<int>(flow.At("steps").Integer(1, kMaxSteps));
     model.flow.horizon = flow.At("horizon").Real();
+    if (!(model.flow.horizon >= kMinHorizon && model.flow.horizon <= kMaxHorizon)) {
+      std::ostringstream expected;
+      expected << "a flow time in [" << kMinHorizon << ", " << kMaxHorizon << "]";
+      flow.At("horizon").Fail(expected.str());
+    }
     model.flow.rtol = flow.At("rtol").Real();
     model.flow.atol = flow.At("atol").Real();
     MakeFlow(model.flow, 1);  // validates the settings
 
     const Reader latent = root.At("latent");
     if (latent.At("learnable").Boolean()) {
-      model.latent = LatentDynamics(latent.At("L").Matrix(), latent.At("eps").Real());
+      model.latent =
+          LatentDynamics(latent.At("L").Matrix(kMaxDim, kMaxDim), latent.At("eps").Real());
     } else {
       model.latent = LatentDynamics(d);
     }
     if (model.latent.Dim() != d) latent.At("L").Fail("a " + std::to_string(d) + " x " + std::to_string(d) + " matrix");
 
-    model.goal = root.At("goal").Vector();
-    model.normalisation.min = root.At("normalisation").At("min").Vector();
-    model.normalisation.max = root.At("normalisation").At("max").Vector();
+    model.goal = root.At("goal").Vector(kMaxDim);
+    model.normalisation.min = root.At("normalisation").At("min").Vector(kMaxDim);
+    model.normalisation.max = root.At("normalisation").At("max").Vector(kMaxDim);
     if (model.goal.size() != d) root.At("goal").Fail(std::to_string(d) + " numbers");
     if (model.normalisation.min.size() != d || model.normalisation.max.size() != d) {
       root.At("normalisation").Fail(std::to_string(d) + " numbers in min and max");
@@ -226,19 +258,11 @@ Model Model::FromJson(const json& node, const std::string& source) {
     throw InputError(source + ": " + error.what());
   } catch (const std::invalid_argument& error) {
     throw InputError(source + ": " + error.what());
+  } catch (const nlohmann::json::exception& error) {
+    throw InputError(source + ": not a valid model file (" + error.what() + ")");
   }
 }
 
-Model Model::Load(const std::string& path) {
-  std::ifstream file(path);
-  if (!file) throw InputError(path + ": cannot open the model file");
-  json node;
-  try {
-    node = json::parse(file);
-  } catch (const json::parse_error& error) {
-    throw InputError(path + ": not a valid JSON model file (" + error.what() + ")");
-  }
-  return FromJson(node, path);
-}
+Model Model::Load(const std::string& path) { return FromJson(ReadJsonFile(path, "model file"), path); }
 
 }  // namespace diffeoflow

@@ -134,11 +134,11 @@ void RffField::DrawFeatures(int dim, int num_features, double l, std::uint64_t s
                             RffConvention convention, Eigen::MatrixXd* alpha,
                             Eigen::VectorXd* beta) {
   if (dim < 1 || num_features < 1) {
-    throw InputError("RffField: dimension and feature count must be positive, got d = " +
+    throw InputError("RFF field: dimension and feature count must be positive, got d = " +
                      std::to_string(dim) + ", m = " + std::to_string(num_features));
   }
   if (!(l > 0.0) || !std::isfinite(l)) {
-    throw InputError("RffField: kernel width l must be positive and finite, got " +
+    throw InputError("RFF field: kernel width l must be positive and finite, got " +
                      std::to_string(l));
   }
   const double sigma =
@@ -179,15 +179,15 @@ RffField::RffField(Eigen::MatrixXd alpha, Eigen::VectorXd beta, double l, std::u
       seed_(seed),
       convention_(convention) {
   if (alpha_.rows() < 1 || alpha_.cols() < 1) {
-    throw InputError("RffField: alpha must be m x d with m, d >= 1, got " +
+    throw InputError("RFF field: alpha must be m x d with m, d >= 1, got " +
                      std::to_string(alpha_.rows()) + " x " + std::to_string(alpha_.cols()));
   }
   if (beta_.size() != alpha_.rows()) {
-    throw InputError("RffField: beta has " + std::to_string(beta_.size()) +
+    throw InputError("RFF field: beta has " + std::to_string(beta_.size()) +
                      " entries, alpha has " + std::to_string(alpha_.rows()) + " rows");
   }
   if (!alpha_.allFinite() || !beta_.allFinite()) {
-    throw InputError("RffField: alpha and beta must be finite");
+    throw InputError("RFF field: alpha and beta must be finite");
   }
   RebuildProducts();
 }

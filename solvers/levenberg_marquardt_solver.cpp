@@ -4,7 +4,9 @@
 
 #include <cmath>
 #include <limits>
+#include <exception>
 #include <memory>
+#include <mutex>
 
 #include "integrators/errors.hpp"
 
@@ -50,22 +52,49 @@ namespace {
 
 // One FitProblem block as a Ceres cost function; the row-major block
 // Jacobian layout of FitProblem is exactly Ceres's jacobians[0].
+// Ceres evaluates blocks on its own worker threads, where an exception
+// (std::bad_alloc from a workspace, an InputError) would reach
+// std::terminate. The first one is kept here, the evaluation reports
+// failure, and the solve rethrows it on the calling thread.
+class EvaluationErrors {
+ public:
+  void Record(std::exception_ptr error) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (!first_) first_ = std::move(error);
+  }
+  void RethrowFirst() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (first_) std::rethrow_exception(first_);
+  }
+
+ private:
+  mutable std::mutex mutex_;
+  std::exception_ptr first_;
+};
+
 class FitProblemBlockCost final : public ceres::CostFunction {
  public:
-  FitProblemBlockCost(const FitProblem& problem, int block) : problem_(problem), block_(block) {
+  FitProblemBlockCost(const FitProblem& problem, int block, EvaluationErrors* errors)
+      : problem_(problem), block_(block), errors_(errors) {
     set_num_residuals(problem.BlockSize(block));
     mutable_parameter_block_sizes()->push_back(problem.NumParameters());
   }
 
   bool Evaluate(double const* const* parameters, double* residuals,
                 double** jacobians) const override {
-    return problem_.EvaluateBlock(block_, parameters[0], residuals,
-                                  jacobians ? jacobians[0] : nullptr);
+    try {
+      return problem_.EvaluateBlock(block_, parameters[0], residuals,
+                                    jacobians ? jacobians[0] : nullptr);
+    } catch (...) {
+      errors_->Record(std::current_exception());
+      return false;
+    }
   }
 
  private:
   const FitProblem& problem_;
   int block_;
+  EvaluationErrors* errors_;
 };
 
 // Records the per-iteration log and the last accepted iterate. With
@@ -143,11 +172,21 @@ SolverSummary SolveLevenbergMarquardt(const FitProblem& problem,
   Eigen::VectorXd x = *theta;
   Eigen::VectorXd last_good = x;
 
+  // Ceres holds the whole Jacobian; its size is checked before it is made.
+  constexpr double kMaxJacobianEntries = 1u << 30;
+  if (static_cast<double>(summary.num_residuals) * P > kMaxJacobianEntries) {
+    throw InputError("the fit has " + std::to_string(summary.num_residuals) + " residuals and " +
+                     std::to_string(P) +
+                     " parameters, a Jacobian larger than the limit of 2^30 entries: use fewer "
+                     "features (or smaller layers) or fewer collocation points");
+  }
+
+  EvaluationErrors evaluation_errors;
   ceres::Problem::Options problem_options;
   // The Ceres problem must not outlive `problem`; it owns only the wrappers.
   ceres::Problem ceres_problem(problem_options);
   for (int b = 0; b < problem.NumBlocks(); ++b) {
-    ceres_problem.AddResidualBlock(new FitProblemBlockCost(problem, b), nullptr, x.data());
+    ceres_problem.AddResidualBlock(new FitProblemBlockCost(problem, b, &evaluation_errors), nullptr, x.data());
   }
 
   ceres::Solver::Options solver_options;
@@ -180,6 +219,7 @@ SolverSummary SolveLevenbergMarquardt(const FitProblem& problem,
 
   ceres::Solver::Summary ceres_summary;
   ceres::Solve(solver_options, &ceres_problem, &ceres_summary);
+  evaluation_errors.RethrowFirst();
 
   summary.termination_type = FromCeres(ceres_summary.termination_type);
   summary.message = ceres_summary.message + " (linear solver " + ToString(options.linear_solver) +

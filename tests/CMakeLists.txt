@@ -19,7 +19,7 @@ foreach(source ${DIFFEOFLOW_TEST_SOURCES})
   endif()
   # Tests that write their own (broken) MAT files need matio's write API.
   if(name STREQUAL "lasa_dataset_test" OR name STREQUAL "data_command_test")
-    target_link_libraries(${name} PRIVATE PkgConfig::MATIO)
+    target_link_libraries(${name} PRIVATE PkgConfig::MATIO ZLIB::ZLIB)
   endif()
   # The figure tests parse SVG with libxml2 and decode PNG with libpng,
   # independently of the cairo writer.

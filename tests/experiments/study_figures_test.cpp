@@ -214,8 +214,9 @@ TEST_F(StudyFiguresTest, BadFoldersKeysAndShapesAreInputErrors) {
   // Only a failed point: nothing to draw.
   const fs::path failed = dir_ / "failed";
   fs::create_directories(failed / "points");
-  std::ofstream(failed / "points" / "abc.json")
-      << json{{"format", kSweepPointFormat}, {"key", "abc"}, {"status", "failed"}}.dump();
+  const std::string key(64, 'a');  // a point key is a SHA-256 in hex
+  std::ofstream(failed / "points" / (key + ".json"))
+      << json{{"format", kSweepPointFormat}, {"key", key}, {"status", "failed"}}.dump();
   EXPECT_NE(message([&] { WriteStudyFigures(failed.string(), {}); }).find("no point with status ok"),
             std::string::npos);
   EXPECT_FALSE(fs::exists(failed / "figures" / "summary.md"));

@@ -9,10 +9,14 @@
 
 #include <gtest/gtest.h>
 #include <stdlib.h>
+#include <sys/stat.h>
 
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
+#include <utility>
 #include <map>
 
 #include "integrators/errors.hpp"
@@ -357,6 +361,95 @@ TEST(LasaDatasetTest, DataFolderResolution) {
   EXPECT_THROW(ResolveLasaFolder(std::nullopt), InputError);
   fs::current_path(fs::temp_directory_path());
   fs::remove_all(empty);
+}
+
+}  // namespace
+}  // namespace diffeoflow
+
+namespace diffeoflow {
+namespace {
+
+namespace mat = testing::mat;
+using testing::WriteTextFile;
+
+// The byte-built files of the broken cases above are valid when nothing is
+// cut or declared wrong: the loader reads them back exactly, so those cases
+// fail for the reason they name.
+TEST(LasaDatasetTest, HandBuiltMatFilesLoad) {
+  const auto dir = FreshTempDir("lasa_hand_built");
+  const auto demos = LasaLikeDemos(3, 1000);
+  std::vector<std::string> cells;
+  for (const auto& demo : demos) cells.push_back(mat::DemoStruct(demo.pos, demo.t, 1000));
+  const std::string plain = mat::DemosFile(cells, 3);
+  for (const auto& [name, bytes] : {std::pair<std::string, std::string>{"plain", plain},
+                                    {"compressed", mat::Compressed(plain)}}) {
+    SCOPED_TRACE(name);
+    const std::string path = (dir / (name + ".mat")).string();
+    WriteTextFile(path, bytes);
+    const auto raw = ReadLasaFile(path);
+    ASSERT_EQ(raw.size(), 3u);
+    for (size_t i = 0; i < 3; ++i) {
+      EXPECT_EQ(raw[i].pos, demos[i].pos);
+      EXPECT_EQ(raw[i].t, demos[i].t.transpose());
+    }
+  }
+  fs::remove_all(dir);
+}
+
+// Single-bit flips anywhere after the header text of a real compressed LASA
+// file: each copy is rejected, or (a flip in bits zlib ignores) loads the
+// very same data. matio alone loaded many of them, some with changed data.
+TEST(LasaDatasetTest, BitFlippedCopiesAreRejectedOrIdentical) {
+  const std::string original = (fs::path(kDataDir) / "Angle.mat").string();
+  const auto reference = ReadLasaFile(original);
+  std::ifstream in(original, std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  ASSERT_GT(bytes.size(), 1000u);
+  const auto dir = FreshTempDir("lasa_bit_flips");
+  const std::string path = (dir / "flipped.mat").string();
+  int rejected = 0, identical = 0;
+  constexpr int kFlips = 100;
+  for (int k = 0; k < kFlips; ++k) {
+    // Evenly spread over the elements (bytes 128 on), every bit position.
+    const size_t offset = 128 + (bytes.size() - 128) * k / kFlips;
+    std::string copy = bytes;
+    copy[offset] = static_cast<char>(copy[offset] ^ (1 << (k % 8)));
+    WriteTextFile(path, copy);
+    try {
+      const auto raw = ReadLasaFile(path);
+      ASSERT_EQ(raw.size(), reference.size()) << "flip at byte " << offset;
+      for (size_t i = 0; i < raw.size(); ++i) {
+        ASSERT_EQ(raw[i].pos, reference[i].pos) << "flip at byte " << offset << " changed demo " << i;
+        ASSERT_EQ(raw[i].t, reference[i].t) << "flip at byte " << offset << " changed demo " << i;
+      }
+      ++identical;
+    } catch (const InputError& error) {
+      EXPECT_NE(std::string(error.what()).find(path), std::string::npos) << error.what();
+      ++rejected;
+    }
+  }
+  std::printf("  %d of %d flipped copies rejected, %d load the same data\n", rejected, kFlips, identical);
+  EXPECT_EQ(rejected + identical, kFlips);
+  fs::remove_all(dir);
+}
+
+// Inputs that are not regular files are refused before they are read:
+// a FIFO would block forever, a directory gave a stream error.
+TEST(LasaDatasetTest, NonRegularFilesAreRefused) {
+  const auto dir = FreshTempDir("lasa_non_regular");
+  const std::string fifo = (dir / "fifo.mat").string();
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  for (const auto& [path, phrase] : {std::pair<std::string, std::string>{fifo, "not a regular file"},
+                                     {dir.string(), "is a directory"},
+                                     {"/dev/zero", "not a regular file"}}) {
+    try {
+      ReadLasaFile(path);
+      ADD_FAILURE() << "no error for " << path;
+    } catch (const InputError& error) {
+      EXPECT_NE(std::string(error.what()).find(path + ": " + phrase), std::string::npos) << error.what();
+    }
+  }
+  fs::remove_all(dir);
 }
 
 }  // namespace

@@ -177,3 +177,20 @@ TEST(MlpField, BadInputThrows) {
 
 }  // namespace
 }  // namespace diffeoflow
+
+namespace diffeoflow {
+namespace {
+
+// Layer sizes are checked (in 64 bits) before anything is allocated: a
+// hidden layer of 1e9 overflowed the int parameter count and segfaulted.
+TEST(MlpFieldTest, HugeLayersAreRefusedBeforeAllocating) {
+  for (const std::vector<int>& layers :
+       {std::vector<int>{2, 1000000000, 2}, std::vector<int>{2, 4096, 4096, 4096, 2},
+        std::vector<int>{2, 0, 2}, std::vector<int>{2, 50, 3}, std::vector<int>(20, 2)}) {
+    EXPECT_THROW(MlpField(layers, 1), InputError) << layers.size();
+  }
+  EXPECT_EQ(MlpField(std::vector<int>{2, 4096, 2}, 1).NumParameters(), 4096 * 3 + 2 * 4097);
+}
+
+}  // namespace
+}  // namespace diffeoflow

@@ -3,6 +3,8 @@
 
 #include <gtest/gtest.h>
 
+#include <new>
+
 #include "integrators/errors.hpp"
 #include "solvers/ridge_solver.hpp"
 #include "tests/solvers/solver_test_problems.hpp"
@@ -175,3 +177,38 @@ TEST(LevenbergMarquardtTest, OptionsValidationAndNames) {
 
 }  // namespace
 }  // namespace diffeoflow::testing
+
+namespace diffeoflow {
+namespace {
+
+// A residual block that throws, as a workspace allocation can
+// (std::bad_alloc): on Ceres's worker threads the exception reached
+// std::terminate; the solve now rethrows it on the caller's thread.
+class ThrowingProblem final : public FitProblem {
+ public:
+  int NumParameters() const override { return 2; }
+  int NumBlocks() const override { return 8; }
+  int BlockSize(int) const override { return 1; }
+  std::string BlockName(int block) const override { return "throwing[" + std::to_string(block) + "]"; }
+  bool EvaluateBlock(int block, const double* x, double* r, double* J) const override {
+    if (block == 5) throw std::bad_alloc();
+    r[0] = x[0] - block;
+    if (J) {
+      J[0] = 1.0;
+      J[1] = 0.0;
+    }
+    return true;
+  }
+};
+
+TEST(LevenbergMarquardtSolverTest, ExceptionsOnWorkerThreadsReachTheCaller) {
+  ThrowingProblem problem;
+  LevenbergMarquardtOptions options;
+  options.num_threads = 2;
+  Eigen::VectorXd theta = Eigen::VectorXd::Zero(2);
+  EXPECT_THROW(SolveLevenbergMarquardt(problem, options, &theta), std::bad_alloc);
+  EXPECT_EQ(theta, Eigen::VectorXd::Zero(2));  // untouched
+}
+
+}  // namespace
+}  // namespace diffeoflow

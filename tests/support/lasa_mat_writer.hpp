@@ -118,6 +118,8 @@ inline std::filesystem::path FreshTempDir(const std::string& tag) {
 
 #include <functional>
 
+#include "tests/support/mat_bytes.hpp"
+
 namespace diffeoflow::testing {
 
 // One broken input file: how to make it and a phrase its error must contain.
@@ -178,6 +180,46 @@ inline std::vector<BrokenMatCase> BrokenMatCases(const std::string& real_file) {
          d = LasaLikeDemos(2, 40);
        }),
        "too short for the Savitzky-Golay filter"},
+      // matio read on past the end of pos's data into t and beyond.
+      {"pos_less_data_than_dims",
+       [](const std::string& p) {
+         const auto demos = LasaLikeDemos(3, 1000);
+         std::vector<std::string> cells;
+         for (size_t i = 0; i < demos.size(); ++i) {
+           cells.push_back(mat::DemoStruct(demos[i].pos.leftCols(i == 1 ? 900 : 1000),
+                                           demos[i].t.leftCols(i == 1 ? 900 : 1000), 1000));
+         }
+         WriteTextFile(p, mat::Compressed(mat::DemosFile(cells, 3)));
+       },
+       "of 1800 values where its dimensions need 2000"},
+      // matio allocated the declared cells (gigabytes) before reading them.
+      {"cell_declares_1e8",
+       [](const std::string& p) {
+         const auto demos = LasaLikeDemos(3, 1000);
+         std::vector<std::string> cells;
+         for (const auto& demo : demos) cells.push_back(mat::DemoStruct(demo.pos, demo.t, 1000));
+         WriteTextFile(p, mat::DemosFile(cells, 100000000));
+       },
+       "an array of more than 16777216 elements"},
+      {"cell_declares_1e6",
+       [](const std::string& p) {
+         const auto demos = LasaLikeDemos(3, 1000);
+         std::vector<std::string> cells;
+         for (const auto& demo : demos) cells.push_back(mat::DemoStruct(demo.pos, demo.t, 1000));
+         WriteTextFile(p, mat::Compressed(mat::DemosFile(cells, 1000000)));
+       },
+       "a cell array declaring 1000000 cells but holding 3"},
+      // matio stopped inflating before zlib's checksum.
+      {"flipped_bit_in_compressed_data",
+       [](const std::string& p) {
+         const auto demos = LasaLikeDemos(3, 1000);
+         std::vector<std::string> cells;
+         for (const auto& demo : demos) cells.push_back(mat::DemoStruct(demo.pos, demo.t, 1000));
+         std::string bytes = mat::Compressed(mat::DemosFile(cells, 3));
+         bytes[bytes.size() - 40] ^= 0x10;
+         WriteTextFile(p, bytes);
+       },
+       "corrupt MAT file"},
   };
 }
 
