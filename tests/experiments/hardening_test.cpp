@@ -279,6 +279,16 @@ TEST_F(HardeningTest, EvalWritesAllOutputsOrNone) {
   EXPECT_TRUE(fs::exists(Path("rollouts.csv")));
 }
 
+// LM went on from a failed ridge warm start (its zero weights) and wrote a
+// model that certified trivially (issue: --horizon 1e300).
+TEST_F(HardeningTest, AFailedWarmStartWritesNoModel) {
+  ExpectUserError(Cli("fit --out " + Path("m.json") +
+                      " --ridge-lambda 0 --smoothness-weight 0 --features 20 --width 1e-300 --iterations 1"
+                      " --certify-resolution 11 --threads 1"),
+                  {"the ridge warm start failed", "no model written"});
+  EXPECT_FALSE(fs::exists(Path("m.json")));
+}
+
 // RK4 rollouts of horizon / dt steps: 5e7 / 0.02 wrapped the int step
 // count, and a model `checked` at 4e7 came out `violated` at 5e7.
 TEST_F(HardeningTest, CertificateRolloutCountsAreChecked) {

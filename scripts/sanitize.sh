@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# Builds the debug-asan preset (Debug, AddressSanitizer and
+# UndefinedBehaviorSanitizer) and runs the test suite under it. Any report
+# fails the run: ASan aborts on the first error, UBSan is made fatal here.
+#
+#   scripts/sanitize.sh [CTEST_ARGS...]     e.g. scripts/sanitize.sh -R hardening
+#
+# The whole suite is several times slower than the Release run (the fits are
+# unoptimised); it is not part of CI (scripts/test.sh), which must stay fast.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cmake --preset debug-asan -DDIFFEOFLOW_BUILD_TESTS=ON \
+  ${DIFFEOFLOW_TEST_DATA:+-DDIFFEOFLOW_TEST_DATA="$DIFFEOFLOW_TEST_DATA"}
+cmake --build --preset debug-asan -j2
+export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=1}
+export UBSAN_OPTIONS=${UBSAN_OPTIONS:-halt_on_error=1:print_stacktrace=1}
+ctest --preset debug-asan -j2 --no-tests=error "$@"
