@@ -95,6 +95,7 @@ void AddDataCommand(CLI::App& app) {
     if (options->shape.has_value()) {
       const DemonstrationSet set = LoadShape(*options->shape, options->data_dir);
       if (options->csv.has_value()) {
+        RequireDistinctFiles(*options->csv, set.source, "the data file");
         WriteFileAtomically(*options->csv, FormatDemonstrationsCsv(set));
         std::cout << "wrote " << set.NumPoints() << " points of " << set.shape << " (" << set.demos.size()
                   << " demos) to " << *options->csv << "\n";

@@ -67,6 +67,7 @@ void RunEvalCommand(EvalCommandState state) {
     std::cerr << "diffeoflow: warning: " << demos.source
               << " differs from the file the model was fitted on (SHA-256 mismatch)\n";
   }
+  for (const auto& [path, flag] : outputs) RequireDistinctFiles(path, demos.source, "the data file");
   const EvaluationReport report = EvaluateModel(model, demos, state.threads);
   std::optional<Certificate> certificate;
   if (!state.no_certify) certificate = CertifyModel(model, state.certificate_options);

@@ -54,6 +54,7 @@ void RunFitCommand(const FitCommandState& state, CLI::App& command) {
                            "; no model written (--allow-unstable writes it anyway)");
     }
   }
+  RequireDistinctFiles(state.out_path, outcome.demonstrations.source, "the data file");
   WriteFileAtomically(state.out_path, outcome.model.ToJson().dump(1) + "\n");
   std::cout << "model written to " << state.out_path << " (" << outcome.total_seconds
             << " s from data to model)\n";

@@ -289,6 +289,17 @@ TEST_F(HardeningTest, AFailedWarmStartWritesNoModel) {
   EXPECT_FALSE(fs::exists(Path("m.json")));
 }
 
+// An output naming the data file it was made from is refused (data --csv
+// onto the .mat replaced the dataset).
+TEST_F(HardeningTest, OutputsNeverReplaceTheDataFile) {
+  fs::create_directories(Path("data"));
+  fs::copy_file(fs::path(DIFFEOFLOW_TEST_DATA_DIR) / "Angle.mat", Path("data/Angle.mat"));
+  const std::string original = ReadFile(Path("data/Angle.mat"));
+  ExpectUserError(Cli("data --shape Angle --data " + Path("data") + " --csv " + Path("data/Angle.mat")),
+                  {Path("data/Angle.mat") + ": is the data file"});
+  EXPECT_EQ(ReadFile(Path("data/Angle.mat")), original);
+}
+
 // RK4 rollouts of horizon / dt steps: 5e7 / 0.02 wrapped the int step
 // count, and a model `checked` at 4e7 came out `violated` at 5e7.
 TEST_F(HardeningTest, CertificateRolloutCountsAreChecked) {
