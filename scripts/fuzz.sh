@@ -28,7 +28,8 @@ mkdir -p "$corpus"/{fuzz_mat_file,fuzz_model_file,fuzz_fit_config,fuzz_study_fil
 cp "$data"/*.mat "$corpus/fuzz_mat_file/"
 cp experiments/configs/*.toml "$corpus/fuzz_study_file/"
 cp experiments/configs/*.toml "$corpus/fuzz_fit_config/"
-ls results/*/points/*.json | head -200 | xargs -I{} cp {} "$corpus/fuzz_point_file/"
+points=(results/*/points/*.json)
+cp "${points[@]:0:200}" "$corpus/fuzz_point_file/"
 # Model files of each field type, fitted by the release build when there is
 # one (the fuzz build's program is slow under the sanitizers).
 cli=build/release/experiments/diffeoflow
