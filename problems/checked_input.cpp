@@ -162,11 +162,13 @@ nlohmann::json ParseJsonText(const std::string& text, const std::string& source)
   }
   try {
     return nlohmann::json::parse(text);
-  } catch (const nlohmann::json::parse_error& error) {
-    // The parser's own words, for the byte offset, after the file name.
+  } catch (const nlohmann::json::exception& error) {
+    // Not only parse_error: a number beyond double's range (1e999) is an
+    // out_of_range. The parser's own words, for the byte offset, after the
+    // file name.
     std::string message = error.what();
-    const auto start = message.find("parse error");
-    if (start != std::string::npos) message = message.substr(start);
+    const auto start = message.find("] ");
+    if (start != std::string::npos) message = message.substr(start + 2);
     throw InputError(source + ": not a valid JSON file (" + message + ")");
   }
 }

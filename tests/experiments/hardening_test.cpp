@@ -130,6 +130,8 @@ TEST_F(HardeningTest, ModelFileSizesAreChecked) {
       {steps.dump(), "key 'flow.steps': expected an integer in [1, 4096], got 4294967297"},
       {features.dump(), "key 'field.beta': expected at most 20000 numbers"},
       {deep, "nested deeper than 64 levels"},
+      // Found by fuzz_model_file: the JSON parser's out_of_range escaped.
+      {"{\"format\": 1e999}", "not a valid JSON file (number overflow"},
   };
   for (const auto& [text, phrase] : cases) {
     SCOPED_TRACE(phrase);

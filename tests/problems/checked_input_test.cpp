@@ -64,6 +64,10 @@ TEST(CheckedInputTest, JsonDepthIsCapped) {
   EXPECT_TRUE(ParseJsonText("{\"a\": \"" + std::string(1000, '[') + "\\\"\"}", "s.json").is_object());
   const std::string bad = ErrorOf([] { ParseJsonText("{\"a\": ", "bad.json"); });
   EXPECT_EQ(bad.rfind("bad.json: not a valid JSON file (parse error", 0), 0u) << bad;
+  // Found by fuzz_point_file and fuzz_model_file: a number out of double's
+  // range is the parser's out_of_range, which escaped as an internal error.
+  const std::string huge = ErrorOf([] { ParseJsonText("{\"a\": 1e999}", "huge.json"); });
+  EXPECT_EQ(huge.rfind("huge.json: not a valid JSON file (number overflow", 0), 0u) << huge;
 }
 
 TEST(CheckedInputTest, OnlyRegularFilesWithinTheCapAreRead) {
