@@ -29,8 +29,17 @@ void RunFitCommand(const FitCommandState& state, CLI::App& command) {
   if (!state.config_path.empty()) ApplyTomlFile(state.config_path, &config);
   for (const auto& key : FitConfig::Keys()) {
     // Flags override the file; only flags actually given count.
-    if (command.count(FlagName(key)) > 0) config.SetKey(key, state.flags.at(key));
+    if (command.count(FlagName(key)) > 0) {
+      try {
+        config.SetKey(key, state.flags.at(key));
+      } catch (const InputError& error) {
+        throw InputError(FlagName(key) + ": " + error.what());
+      }
+    }
   }
+  // The output is checked before the fit, not after minutes of work.
+  RequireWritableOutputPath(state.out_path);
+  if (!state.config_path.empty()) RequireDistinctFiles(state.out_path, state.config_path, "the config file");
   const FitOutcome outcome = RunFit(config);
   if (outcome.warm_start) std::cout << "warm start: " << outcome.warm_start->BriefReport() << "\n";
   std::cout << "fit: " << outcome.summary.BriefReport() << "\n";
@@ -52,6 +61,7 @@ void RunFitCommand(const FitCommandState& state, CLI::App& command) {
               << mean.at("dtw_per_length").get<double>() << ", final distance "
               << mean.at("final_distance").get<double>() << "\n";
   }
+  RequireDistinctFiles(state.out_path, outcome.demonstrations.source, "the data file");
   WriteFileAtomically(state.out_path, outcome.model.ToJson().dump(1) + "\n");
   std::cout << "model written to " << state.out_path << " (" << outcome.total_seconds
             << " s from data to model)\n";
