@@ -63,8 +63,12 @@ void RunFitCommand(const FitCommandState& state, CLI::App& command) {
   }
   RequireDistinctFiles(state.out_path, outcome.demonstrations.source, "the data file");
   WriteFileAtomically(state.out_path, outcome.model.ToJson().dump(1) + "\n");
+  const FitStageSeconds& stages = outcome.stage_seconds;
   std::cout << "model written to " << state.out_path << " (" << outcome.total_seconds
-            << " s from data to model)\n";
+            << " s from data to model: warm start " << stages.warm_start << " s, solver "
+            << stages.solver << " s [evaluation " << stages.solver_evaluation
+            << " s, linear solves " << stages.solver_linear << " s], checks " << stages.checks
+            << " s, certificate " << stages.certificate << " s)\n";
 }
 
 }  // namespace
@@ -129,6 +133,8 @@ void AddFitCommand(CLI::App& app) {
       {"ridge_lambda", "ridge regularisation weight"},
       {"iterations", "LM iterations"},
       {"linear_solver", "LM linear solver: dense_qr | dense_normal_cholesky | sparse_normal_cholesky | cgnr"},
+      {"dense_linear_algebra",
+       "LM dense factorisations: eigen (Ceres's own) | lapack (the system's LAPACK/BLAS)"},
       {"epochs", "Adam epochs"},
       {"learning_rate", "Adam learning rate"},
       {"batch_blocks", "Adam minibatch size in residual blocks (0: full batch)"},

@@ -184,6 +184,9 @@ const std::map<std::string, KeyHandler>& Handlers() {
               k, v, {"dense_qr", "dense_normal_cholesky", "sparse_normal_cholesky", "cgnr"});
         },
         [](const C& c) { return c.linear_solver; }}},
+      {"dense_linear_algebra",
+       {[](C& c, S k, S v) { c.dense_linear_algebra = ParseChoice(k, v, {"eigen", "lapack"}); },
+        [](const C& c) { return c.dense_linear_algebra; }}},
       {"epochs", {[](C& c, S k, S v) { c.epochs = ParseInt(k, v, 0, kMaxIterations); },
                   [](const C& c) { return std::to_string(c.epochs); }}},
       {"learning_rate", {[](C& c, S k, S v) { c.learning_rate = ParseReal(k, v, 0.0, true); },

@@ -110,6 +110,7 @@ struct FitConfig {
   double ridge_lambda = 1e-2;
   int iterations = 50;                  // lm
   std::string linear_solver = "dense_normal_cholesky";
+  std::string dense_linear_algebra = "eigen";  // lm: eigen | lapack
   int epochs = 5000;                    // adam
   double learning_rate = 1e-3;          // adam
   int batch_blocks = 0;                 // adam; 0 = full batch

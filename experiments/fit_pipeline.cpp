@@ -25,6 +25,10 @@
 namespace diffeoflow {
 namespace {
 
+double SecondsSince(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
 std::optional<std::string> DataDir(const FitConfig& config) {
   if (config.data_dir.empty()) return std::nullopt;
   return config.data_dir;
@@ -79,6 +83,8 @@ SolverSummary SolveFromCurrent(const FitConfig& config, const DemonstrationSet& 
   options.type = config.solver == "lm" ? SolverType::kLevenbergMarquardt : SolverType::kAdam;
   options.levenberg_marquardt.max_iterations = config.iterations;
   options.levenberg_marquardt.linear_solver = LinearSolverTypeFromString(config.linear_solver);
+  options.levenberg_marquardt.dense_linear_algebra =
+      DenseLinearAlgebraFromString(config.dense_linear_algebra);
   options.levenberg_marquardt.num_threads = config.threads;
   options.adam.epochs = config.epochs;
   options.adam.learning_rate = config.learning_rate;
@@ -139,6 +145,7 @@ void ApplyStepsRule(const FitConfig& config, const DemonstrationSet& demos, FitO
     }
     model.flow.steps = *smallest;
     outcome->summary = SolveFromCurrent(config, demos, outcome->barrier_points_added, &model);
+    outcome->stage_seconds.AddSolve(outcome->summary);
     if (!outcome->summary.IsSolutionUsable()) break;
   }
   outcome->steps_rule_log = log;
@@ -205,6 +212,7 @@ void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOu
   const std::unique_ptr<Flow> flow = MakeFlow(model.flow, config.threads);
   const CertificateOptions certificate_options = FitCertificateOptions(config);
   auto check = [&] {
+    const auto start = std::chrono::steady_clock::now();
     RefinementCheck result;
     FlowOutputs out;
     flow->Evaluate(*model.field, points, FlowRequest{}, &out);
@@ -220,6 +228,7 @@ void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOu
       return std::tie(a.first, a.second) < std::tie(b.first, b.second);
     });
     result.certificate = CertifyModel(model, certificate_options);
+    outcome->stage_seconds.checks += SecondsSince(start);
     return result;
   };
   nlohmann::json log = nlohmann::json::array();
@@ -248,6 +257,7 @@ void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOu
     const Eigen::VectorXd latent_before = model.latent.Parameters();
     const SolverSummary summary_before = outcome->summary;
     outcome->summary = SolveFromCurrent(config, demos, added, &model);
+    outcome->stage_seconds.AddSolve(outcome->summary);
     entry["final_cost"] = outcome->summary.final_cost;
     entry["solver_seconds"] = outcome->summary.wall_time_seconds;
     std::optional<RefinementCheck> next;
@@ -275,6 +285,18 @@ void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOu
   }
   outcome->barrier_refinement_log = log;
   outcome->certificate = std::move(current.certificate);
+}
+
+void FitStageSeconds::AddSolve(const SolverSummary& summary) {
+  solver += summary.wall_time_seconds;
+  if (std::isfinite(summary.evaluation_seconds)) solver_evaluation += summary.evaluation_seconds;
+  if (std::isfinite(summary.linear_solver_seconds)) solver_linear += summary.linear_solver_seconds;
+}
+
+nlohmann::json FitStageSeconds::ToJson() const {
+  return {{"warm_start", warm_start},     {"solver", solver},
+          {"solver_evaluation", solver_evaluation}, {"solver_linear", solver_linear},
+          {"checks", checks},             {"certificate", certificate}};
 }
 
 std::unique_ptr<VectorField> MakeField(const FitConfig& config, const DemonstrationSet& demos) {
@@ -364,6 +386,7 @@ FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations) {
   if (config.solver != "ridge" && config.warm_start == "ridge") {
     if (LinearField* linear = AsLinear(model.field.get())) {
       outcome.warm_start = RidgeSolve(config, demos, linear, &model.latent);
+      outcome.stage_seconds.warm_start = outcome.warm_start->wall_time_seconds;
       // LM from a failed ridge solve starts from whatever it left (zeros or
       // non-finite weights) and can end at a map that certifies trivially.
       if (!outcome.warm_start->IsSolutionUsable()) {
@@ -386,6 +409,7 @@ FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations) {
   FitConfig first_fit = config;
   if (barrier && config.barrier_schedule == "on_demand") first_fit.collocation.barrier_weight = 0.0;
   outcome.summary = SolveFromCurrent(first_fit, demos, outcome.barrier_points_added, &model);
+  outcome.stage_seconds.AddSolve(outcome.summary);
   if (barrier && config.barrier_rounds > 0 && outcome.summary.IsSolutionUsable()) {
     RefineBarrier(config, demos, &outcome);
   }
@@ -393,8 +417,7 @@ FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations) {
     ApplyStepsRule(config, demos, &outcome);
     outcome.certificate.reset();  // of the model before the rule
   }
-  outcome.total_seconds =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  outcome.total_seconds = SecondsSince(start);
 
   model.provenance = {
       {"config", config.ToJson()},
@@ -417,10 +440,15 @@ FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations) {
   } else {
     // Barrier refinement's last check is the certificate of the final model.
     const CertificateOptions certificate_options = FitCertificateOptions(config);
-    if (!outcome.certificate) outcome.certificate = CertifyModel(model, certificate_options);
+    if (!outcome.certificate) {
+      const auto certificate_start = std::chrono::steady_clock::now();
+      outcome.certificate = CertifyModel(model, certificate_options);
+      outcome.stage_seconds.certificate = SecondsSince(certificate_start);
+    }
     model.provenance["certificate"] = ToJson(*outcome.certificate);
     model.provenance["certificate"]["options"] = ToJson(certificate_options);
   }
+  model.provenance["stage_seconds"] = outcome.stage_seconds.ToJson();
   if (config.holdout == "leave_one_out" && outcome.summary.IsSolutionUsable()) {
     outcome.holdout = LeaveOneOut(config, demos);
     model.provenance["holdout"] = outcome.holdout;

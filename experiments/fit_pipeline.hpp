@@ -39,12 +39,28 @@
 
 namespace diffeoflow {
 
+// Where a fit's time went, summed over every solve and check it made
+// (refits of barrier refinement and the steps rule included; the
+// leave-one-out fits excluded).
+struct FitStageSeconds {
+  double warm_start = 0.0;         // the ridge warm start
+  double solver = 0.0;             // the configured solver, every call
+  double solver_evaluation = 0.0;  // of which residuals and Jacobians (LM)
+  double solver_linear = 0.0;      // of which linear solves (LM)
+  double checks = 0.0;             // barrier refinement's checks (det J grid, rollouts)
+  double certificate = 0.0;        // the certificate, when not the last check's
+
+  void AddSolve(const SolverSummary& summary);
+  nlohmann::json ToJson() const;
+};
+
 struct FitOutcome {
   Model model;
   DemonstrationSet demonstrations;
   std::optional<SolverSummary> warm_start;  // the ridge warm start, when run
   SolverSummary summary;                    // the configured solver
   double total_seconds = 0.0;               // data loading to fitted model
+  FitStageSeconds stage_seconds;
   // The fitted model's stability certificate (config key certify, default
   // true; empty when off).
   std::optional<Certificate> certificate;

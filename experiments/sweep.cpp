@@ -511,6 +511,7 @@ json RunPoint(const StudyPoint& point, const std::string& study_name, const std:
     result["warm_start_summary"] = outcome.warm_start ? json(*outcome.warm_start) : json(nullptr);
     times["fit_seconds"] = outcome.total_seconds;
     times["solver_seconds"] = outcome.summary.wall_time_seconds;
+    times["stages"] = outcome.stage_seconds.ToJson();
     if (outcome.certificate) {
       result["verdict"] = outcome.certificate->verdict;
       result["certificate"] = ToJson(*outcome.certificate);

@@ -9,4 +9,4 @@ apt-get install -y --no-install-recommends \
   libeigen3-dev libceres-dev libsuitesparse-dev libsundials-dev \
   libmatio-dev libgtest-dev libgmock-dev libbenchmark-dev \
   nlohmann-json3-dev libcli11-dev libtomlplusplus-dev python3 \
-  libcairo2-dev libxml2-dev libpng-dev
+  libcairo2-dev libxml2-dev libpng-dev libopenblas0-pthread

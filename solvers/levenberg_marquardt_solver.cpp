@@ -1,6 +1,7 @@
 #include "solvers/levenberg_marquardt_solver.hpp"
 
 #include <ceres/ceres.h>
+#include <dlfcn.h>
 
 #include <cmath>
 #include <limits>
@@ -32,6 +33,21 @@ LinearSolverType LinearSolverTypeFromString(const std::string& name) {
                    "' (expected dense_qr, dense_normal_cholesky, sparse_normal_cholesky, cgnr)");
 }
 
+std::string ToString(DenseLinearAlgebra library) {
+  switch (library) {
+    case DenseLinearAlgebra::kEigen: return "eigen";
+    case DenseLinearAlgebra::kLapack: return "lapack";
+  }
+  return "unknown";
+}
+
+DenseLinearAlgebra DenseLinearAlgebraFromString(const std::string& name) {
+  for (DenseLinearAlgebra library : {DenseLinearAlgebra::kEigen, DenseLinearAlgebra::kLapack}) {
+    if (ToString(library) == name) return library;
+  }
+  throw InputError("dense_linear_algebra: unknown value '" + name + "' (expected eigen, lapack)");
+}
+
 bool LevenbergMarquardtOptions::IsValid(std::string* error) const {
   auto fail = [error](const std::string& message) {
     if (error) *error = message;
@@ -49,6 +65,16 @@ bool LevenbergMarquardtOptions::IsValid(std::string* error) const {
 }
 
 namespace {
+
+// Ceres reaches LAPACK through the shared libraries the system selects, so
+// OpenBLAS is present only when it is the selected BLAS. It would otherwise
+// start one thread per core, whatever the fit's `threads` says.
+void SetOpenBlasThreads(int num_threads) {
+  using SetThreads = void (*)(int);
+  if (void* symbol = dlsym(RTLD_DEFAULT, "openblas_set_num_threads")) {
+    reinterpret_cast<SetThreads>(symbol)(num_threads);
+  }
+}
 
 // One FitProblem block as a Ceres cost function; the row-major block
 // Jacobian layout of FitProblem is exactly Ceres's jacobians[0].
@@ -199,7 +225,12 @@ SolverSummary SolveLevenbergMarquardt(const FitProblem& problem,
   if (options.linear_solver == LinearSolverType::kSparseNormalCholesky) {
     solver_options.sparse_linear_algebra_library_type = ceres::SUITE_SPARSE;
   }
-  solver_options.dense_linear_algebra_library_type = ceres::EIGEN;
+  if (options.dense_linear_algebra == DenseLinearAlgebra::kLapack) {
+    solver_options.dense_linear_algebra_library_type = ceres::LAPACK;
+    SetOpenBlasThreads(options.num_threads);
+  } else {
+    solver_options.dense_linear_algebra_library_type = ceres::EIGEN;
+  }
   solver_options.max_num_iterations = options.max_iterations;
   solver_options.function_tolerance = options.function_tolerance;
   solver_options.gradient_tolerance = options.gradient_tolerance;
@@ -232,6 +263,9 @@ SolverSummary SolveLevenbergMarquardt(const FitProblem& problem,
   summary.wall_time_seconds = ceres_summary.total_time_in_seconds;
   summary.time_per_iteration =
       summary.wall_time_seconds / std::max(1, summary.iterations);
+  summary.evaluation_seconds = ceres_summary.residual_evaluation_time_in_seconds +
+                               ceres_summary.jacobian_evaluation_time_in_seconds;
+  summary.linear_solver_seconds = ceres_summary.linear_solver_time_in_seconds;
 
   if (ceres_summary.IsSolutionUsable()) {
     *theta = x;

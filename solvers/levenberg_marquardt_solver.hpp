@@ -40,6 +40,17 @@ std::string ToString(LinearSolverType type);
 // Inverse of ToString; throws InputError naming the bad value.
 LinearSolverType LinearSolverTypeFromString(const std::string& name);
 
+// The dense factorisations behind dense_qr and dense_normal_cholesky.
+enum class DenseLinearAlgebra {
+  kEigen,   // Ceres's Eigen path: single-threaded, the vector ISA Ceres was compiled for
+  kLapack,  // LAPACK/BLAS (dgeqrf, dpotrf): whatever libblas.so.3 / liblapack.so.3 the
+            // system selects; when that is OpenBLAS it runs on num_threads threads
+};
+// "eigen", "lapack".
+std::string ToString(DenseLinearAlgebra library);
+// Inverse of ToString; throws InputError naming the bad value.
+DenseLinearAlgebra DenseLinearAlgebraFromString(const std::string& name);
+
 struct LevenbergMarquardtOptions {
   int max_iterations = 50;
   double function_tolerance = 1e-6;    // Ceres default
@@ -59,7 +70,8 @@ struct LevenbergMarquardtOptions {
   // trust region grows).
   // Pick CGNR only for well-conditioned problems (e.g. larger lambda).
   LinearSolverType linear_solver = LinearSolverType::kDenseNormalCholesky;
-  int num_threads = 1;                          // residual/Jacobian evaluation threads
+  DenseLinearAlgebra dense_linear_algebra = DenseLinearAlgebra::kEigen;
+  int num_threads = 1;  // residual/Jacobian evaluation threads (and OpenBLAS's, see above)
   double initial_trust_region_radius = 1e4;     // Ceres default (1/mu_0)
   int max_linear_solver_iterations = 500;       // CGNR only (Ceres default)
 

@@ -42,6 +42,11 @@ std::string SolverSummary::BriefReport() const {
                 solver.c_str(), ToString(termination_type).c_str(), initial_cost, final_cost,
                 iterations, wall_time_seconds, time_per_iteration);
   std::string report = buffer;
+  if (std::isfinite(evaluation_seconds) && std::isfinite(linear_solver_seconds)) {
+    std::snprintf(buffer, sizeof(buffer), " [evaluation %.3f s, linear solver %.3f s]",
+                  evaluation_seconds, linear_solver_seconds);
+    report += buffer;
+  }
   if (!message.empty()) report += ": " + message;
   return report;
 }
@@ -74,6 +79,8 @@ void to_json(nlohmann::json& j, const SolverSummary& summary) {
                      {"num_residuals", summary.num_residuals},
                      {"wall_time_seconds", Number(summary.wall_time_seconds)},
                      {"time_per_iteration", Number(summary.time_per_iteration)},
+                     {"evaluation_seconds", Number(summary.evaluation_seconds)},
+                     {"linear_solver_seconds", Number(summary.linear_solver_seconds)},
                      {"log", std::move(log)}};
 }
 

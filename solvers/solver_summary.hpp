@@ -11,6 +11,7 @@
 // ridge: one entry per alternation round). A quantity a solver does not know
 // is NaN (written as null in JSON).
 #include <nlohmann/json_fwd.hpp>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -47,6 +48,11 @@ struct SolverSummary {
   int num_residuals = 0;
   double wall_time_seconds = 0.0;
   double time_per_iteration = 0.0;
+  // Where the wall time went (LM, from Ceres's summary; NaN for the others):
+  // residual and Jacobian evaluations, and the linear solves (forming and
+  // factoring the damped normal equations, once per trial step).
+  double evaluation_seconds = std::numeric_limits<double>::quiet_NaN();
+  double linear_solver_seconds = std::numeric_limits<double>::quiet_NaN();
   std::vector<SolverIterationLog> log;
 
   // True unless the solve failed numerically or was stopped by the user; a

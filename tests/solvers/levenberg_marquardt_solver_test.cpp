@@ -155,6 +155,29 @@ TEST(LevenbergMarquardtTest, RejectedNanStepsStillConverge) {
   EXPECT_DOUBLE_EQ(cost, summary.final_cost);
 }
 
+// The LAPACK path (whatever BLAS the system selects) solves the same damped
+// systems as Ceres's Eigen path, so the iterates agree to rounding.
+TEST(LevenbergMarquardtTest, LapackDenseSolversAgreeWithTheEigenPath) {
+  LinearLeastSquaresTestProblem problem(120, 12, 25, 11);
+  Eigen::VectorXd direct = Eigen::VectorXd::Zero(12);
+  SolveLinearLeastSquares(problem, &direct);
+  for (LinearSolverType type : {LinearSolverType::kDenseQr, LinearSolverType::kDenseNormalCholesky}) {
+    for (int threads : {1, 2}) {
+      LevenbergMarquardtOptions options = Tight(type);
+      options.dense_linear_algebra = DenseLinearAlgebra::kLapack;
+      options.num_threads = threads;
+      Eigen::VectorXd theta = Eigen::VectorXd::Zero(12);
+      const SolverSummary summary = SolveLevenbergMarquardt(problem, options, &theta);
+      ASSERT_TRUE(summary.IsSolutionUsable()) << ToString(type) << ": " << summary.BriefReport();
+      EXPECT_LE((theta - direct).norm(), 1e-8 * direct.norm()) << ToString(type);
+    }
+  }
+  for (DenseLinearAlgebra library : {DenseLinearAlgebra::kEigen, DenseLinearAlgebra::kLapack}) {
+    EXPECT_EQ(DenseLinearAlgebraFromString(ToString(library)), library);
+  }
+  EXPECT_THROW(DenseLinearAlgebraFromString("mkl"), InputError);
+}
+
 TEST(LevenbergMarquardtTest, OptionsValidationAndNames) {
   for (LinearSolverType type :
        {LinearSolverType::kDenseQr, LinearSolverType::kDenseNormalCholesky,
