@@ -128,6 +128,9 @@ const std::map<std::string, KeyHandler>& Handlers() {
       {"trajectory_weight",
        {[](C& c, S k, S v) { c.trajectory_weight = ParseReal(k, v, 0.0, false); },
         [](const C& c) { return FormatReal(c.trajectory_weight); }}},
+      {"goal_weight",
+       {[](C& c, S k, S v) { c.goal_weight = ParseReal(k, v, 0.0, false); },
+        [](const C& c) { return FormatReal(c.goal_weight); }}},
       {"tikhonov", {[](C& c, S k, S v) { c.tikhonov = ParseReal(k, v, 0.0, false); },
                     [](const C& c) { return FormatReal(c.Tikhonov()); }}},
       {"collocation",
@@ -187,6 +190,9 @@ const std::map<std::string, KeyHandler>& Handlers() {
       {"dense_linear_algebra",
        {[](C& c, S k, S v) { c.dense_linear_algebra = ParseChoice(k, v, {"eigen", "lapack"}); },
         [](const C& c) { return c.dense_linear_algebra; }}},
+      {"initial_trust_region_radius",
+       {[](C& c, S k, S v) { c.initial_trust_region_radius = ParseReal(k, v, 0.0, true, 1e16); },
+        [](const C& c) { return FormatReal(c.initial_trust_region_radius); }}},
       {"epochs", {[](C& c, S k, S v) { c.epochs = ParseInt(k, v, 0, kMaxIterations); },
                   [](const C& c) { return std::to_string(c.epochs); }}},
       {"learning_rate", {[](C& c, S k, S v) { c.learning_rate = ParseReal(k, v, 0.0, true); },
@@ -276,6 +282,10 @@ void FitConfig::Validate() const {
   if (trajectory_weight > 0.0 && loss == "trajectory") {
     throw InputError("trajectory_weight adds the trajectory loss to the velocity or latent loss; "
                      "with loss = trajectory leave it at 0");
+  }
+  if (goal_weight > 0.0 && loss != "trajectory" && !(trajectory_weight > 0.0)) {
+    throw InputError("goal_weight weights the trajectory loss's last samples: it needs loss = "
+                     "trajectory or trajectory_weight > 0");
   }
 }
 

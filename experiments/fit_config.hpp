@@ -52,6 +52,9 @@ struct FitConfig {
   // Weight of the trajectory loss R3 added to the velocity (or latent) loss;
   // 0: the loss alone (problems/demonstration_fit_problem.hpp).
   double trajectory_weight = 0.0;
+  // Extra weight of each demonstration's last sample in R3 (needs R3: loss
+  // trajectory or trajectory_weight > 0).
+  double goal_weight = 0.0;
   // Weight of |theta|^2 / 2; unset, the field's default (Tikhonov()).
   std::optional<double> tikhonov;
   // Off-data regularisation on the enlarged box (problems/collocation.hpp):
@@ -111,6 +114,7 @@ struct FitConfig {
   int iterations = 50;                  // lm
   std::string linear_solver = "dense_normal_cholesky";
   std::string dense_linear_algebra = "eigen";  // lm: eigen | lapack
+  double initial_trust_region_radius = 1e4;     // lm: Ceres's 1/mu_0
   int epochs = 5000;                    // adam
   double learning_rate = 1e-3;          // adam
   int batch_blocks = 0;                 // adam; 0 = full batch

@@ -85,6 +85,7 @@ SolverSummary SolveFromCurrent(const FitConfig& config, const DemonstrationSet& 
   options.levenberg_marquardt.linear_solver = LinearSolverTypeFromString(config.linear_solver);
   options.levenberg_marquardt.dense_linear_algebra =
       DenseLinearAlgebraFromString(config.dense_linear_algebra);
+  options.levenberg_marquardt.initial_trust_region_radius = config.initial_trust_region_radius;
   options.levenberg_marquardt.num_threads = config.threads;
   options.adam.epochs = config.epochs;
   options.adam.learning_rate = config.learning_rate;
@@ -98,6 +99,7 @@ SolverSummary SolveFromCurrent(const FitConfig& config, const DemonstrationSet& 
   DemonstrationFitOptions problem_options;
   problem_options.loss = LossFromString(config.loss);
   problem_options.trajectory_weight = config.trajectory_weight;
+  problem_options.goal_weight = config.goal_weight;
   problem_options.tikhonov = config.Tikhonov();
   problem_options.collocation = config.collocation;
   problem_options.collocation.seed = config.seed;

@@ -52,6 +52,9 @@ DemonstrationFitProblem::DemonstrationFitProblem(const DemonstrationSet& demonst
   if (!(options.trajectory_weight >= 0.0) || !std::isfinite(options.trajectory_weight)) {
     throw InputError("trajectory_weight must be finite and non-negative");
   }
+  if (!(options.goal_weight >= 0.0) || !std::isfinite(options.goal_weight)) {
+    throw InputError("goal_weight must be finite and non-negative");
+  }
   if (options.loss == Loss::kTrajectory && options.trajectory_weight > 0.0) {
     throw InputError("trajectory_weight adds R3 to the velocity or latent loss; with loss = "
                      "trajectory leave it at 0");
@@ -588,7 +591,10 @@ void DemonstrationFitProblem::EvaluateTrajectory(int demo, const VectorField& fi
     w.col(j) = z_star + propagators[j] * (z0 - z_star);
   }
   const Eigen::MatrixXd x_hat = flow_.Inverse(field, w);
-  Eigen::Map<Eigen::MatrixXd>(residuals, d, n) = scale * (x_hat - demonstration.x);
+  Eigen::Map<Eigen::MatrixXd> r(residuals, d, n);
+  r = scale * (x_hat - demonstration.x);
+  const double end_scale = std::sqrt(1.0 + options_.goal_weight);
+  r.col(n - 1) *= end_scale;
   if (!jacobian) return;
 
   // dw - dz(x_hat) needs dz/dtheta and J at x_hat, not dJ/dtheta.
@@ -611,7 +617,8 @@ void DemonstrationFitProblem::EvaluateTrajectory(int demo, const VectorField& fi
           latent.PropagatorDerivatives(demonstration.t[j]);
       for (int k = 0; k < P_latent; ++k) dw.col(P_field + k) = dpropagator[k] * e0;
     }
-    jacobian->middleRows(d * j, d) = scale * J.partialPivLu().solve(dw);
+    jacobian->middleRows(d * j, d) =
+        (j == n - 1 ? scale * end_scale : scale) * J.partialPivLu().solve(dw);
   }
 }
 

@@ -21,7 +21,8 @@
 // Combined objective: with loss = velocity (or latent) and trajectory_weight
 // w3 > 0, R3 joins with weight w3,
 //   C = 1/2 sum |r1|^2 + w3/2 sum |r3|^2 (+ the terms below),
-// as trajectory blocks of their own beside the data blocks.
+// as trajectory blocks of their own beside the data blocks. goal_weight wg
+// adds wg/2 |r3_i,end|^2 per demonstration i (its last sample) on top.
 //
 // Gradient of R1 by reverse mode (CostAndGradient, when the flow is an
 // ExplicitRkFlow and the loss is velocity): no dz/dtheta, dJ/dtheta. With
@@ -98,6 +99,11 @@ struct DemonstrationFitOptions {
   // Weight of R3 added to a velocity or latent loss (0: none; must be 0 when
   // loss is trajectory, whose R3 has weight 1).
   double trajectory_weight = 0.0;
+  // Extra weight of each demonstration's last sample in R3 (its residual is
+  // scaled by sqrt(1 + goal_weight)): the end of a demonstration sits at the
+  // goal, and a latent rate matched to the whole path can leave the rollout
+  // short of it at the demonstration's end time.
+  double goal_weight = 0.0;
   int points_per_block = 64;  // R1, R2
   double tikhonov = 0.0;      // weight of |theta_field|^2 / 2
   CollocationOptions collocation;  // off-data regularisation (inactive by default)

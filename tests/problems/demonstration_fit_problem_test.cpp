@@ -54,6 +54,7 @@ struct Case {
   Loss loss;
   bool learn_a;
   double trajectory_weight = 0.0;  // R3 added to the velocity or latent loss
+  double goal_weight = 0.0;        // R3's last sample per demonstration
 };
 
 class DemonstrationFitProblemTest : public ::testing::TestWithParam<Case> {};
@@ -72,6 +73,7 @@ TEST_P(DemonstrationFitProblemTest, BlockJacobiansMatchCentralDifferences) {
   DemonstrationFitOptions options;
   options.loss = GetParam().loss;
   options.trajectory_weight = GetParam().trajectory_weight;
+  options.goal_weight = GetParam().goal_weight;
   options.points_per_block = 7;
   options.tikhonov = 0.3;
   const DemonstrationFitProblem problem(demos, field, flow, latent, options);
@@ -121,7 +123,9 @@ INSTANTIATE_TEST_SUITE_P(Losses, DemonstrationFitProblemTest,
                                            Case{Loss::kLatent, false}, Case{Loss::kLatent, true},
                                            Case{Loss::kTrajectory, false},
                                            Case{Loss::kTrajectory, true},
+                                           Case{Loss::kTrajectory, true, 0.0, 3.0},
                                            Case{Loss::kVelocity, true, 0.7},
+                                           Case{Loss::kVelocity, true, 0.7, 5.0},
                                            Case{Loss::kLatent, false, 2.0}));
 
 // R3 through CVODES is the same problem with the true flow: as rtol shrinks
@@ -193,6 +197,34 @@ TEST(DemonstrationFitProblemTest, LatentResidualIsZeroForTheExactLinearSystem) {
   EXPECT_LE(cost, 1e-28);
 }
 
+// goal_weight scales each trajectory block's last sample by sqrt(1 + w)
+// and leaves the other samples alone.
+TEST(DemonstrationFitProblemTest, GoalWeightScalesTheLastSampleOfEachDemonstration) {
+  const int d = 2;
+  const DemonstrationSet demos = SmallDemonstrations(d);
+  const TanhTestField field(d, 3, 9, 0.4);
+  const ExplicitRkFlow flow(ExplicitRkFlow::Options{});
+  DemonstrationFitOptions options;
+  options.loss = Loss::kTrajectory;
+  const DemonstrationFitProblem plain(demos, field, flow, LatentDynamics(d), options);
+  options.goal_weight = 8.0;
+  const DemonstrationFitProblem weighted(demos, field, flow, LatentDynamics(d), options);
+  const Eigen::VectorXd theta = plain.InitialParameters();
+  int trajectory_blocks = 0;
+  for (int block = 0; block < plain.NumBlocks(); ++block) {
+    if (plain.BlockName(block).rfind("trajectory", 0) != 0) continue;
+    ++trajectory_blocks;
+    const int rows = plain.BlockSize(block);
+    Eigen::VectorXd r(rows), r_weighted(rows);
+    ASSERT_TRUE(plain.EvaluateBlock(block, theta.data(), r.data(), nullptr));
+    ASSERT_TRUE(weighted.EvaluateBlock(block, theta.data(), r_weighted.data(), nullptr));
+    ASSERT_GT(r.tail(d).norm(), 0.0);
+    EXPECT_EQ(r_weighted.head(rows - d), r.head(rows - d));
+    EXPECT_LE((r_weighted.tail(d) - 3.0 * r.tail(d)).norm(), 1e-14 * r.tail(d).norm());
+  }
+  EXPECT_EQ(trajectory_blocks, static_cast<int>(demos.demos.size()));
+}
+
 TEST(DemonstrationFitProblemTest, RejectsBadOptions) {
   const DemonstrationSet demos = SmallDemonstrations(2);
   const TanhTestField field2(2, 3, 1), field3(3, 3, 1);
@@ -204,6 +236,9 @@ TEST(DemonstrationFitProblemTest, RejectsBadOptions) {
   options.tikhonov = 0.0;
   options.trajectory_weight = -1.0;
   EXPECT_THROW(DemonstrationFitProblem(demos, field2, flow, LatentDynamics(2), options), InputError);
+  options.goal_weight = -1.0;
+  EXPECT_THROW(DemonstrationFitProblem(demos, field2, flow, LatentDynamics(2), options), InputError);
+  options.goal_weight = 0.0;
   options.trajectory_weight = 1.0;
   options.loss = Loss::kTrajectory;  // R3 twice
   EXPECT_THROW(DemonstrationFitProblem(demos, field2, flow, LatentDynamics(2), options), InputError);
