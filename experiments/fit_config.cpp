@@ -99,7 +99,7 @@ const std::map<std::string, KeyHandler>& Handlers() {
       {"field", {[](C& c, S k, S v) { c.field = ParseChoice(k, v, {"rff", "igk", "mlp"}); },
                  [](const C& c) { return c.field; }}},
       {"features", {[](C& c, S k, S v) { c.features = ParseInt(k, v, 1, kMaxFeatures); },
-                    [](const C& c) { return std::to_string(c.features); }}},
+                    [](const C& c) { return std::to_string(c.Features()); }}},
       {"width", {[](C& c, S k, S v) { c.width = ParseReal(k, v, 0.0, true); },
                  [](const C& c) { return FormatReal(c.width); }}},
       {"rff_frequencies",
@@ -124,10 +124,10 @@ const std::map<std::string, KeyHandler>& Handlers() {
        {[](C& c, S k, S v) { c.loss = ParseChoice(k, v, {"velocity", "latent", "trajectory"}); },
         [](const C& c) { return c.loss; }}},
       {"learn_a", {[](C& c, S k, S v) { c.learn_a = ParseBool(k, v); },
-                   [](const C& c) { return std::string(c.learn_a ? "true" : "false"); }}},
+                   [](const C& c) { return std::string(c.LearnA() ? "true" : "false"); }}},
       {"trajectory_weight",
        {[](C& c, S k, S v) { c.trajectory_weight = ParseReal(k, v, 0.0, false); },
-        [](const C& c) { return FormatReal(c.trajectory_weight); }}},
+        [](const C& c) { return FormatReal(c.TrajectoryWeight()); }}},
       {"goal_weight",
        {[](C& c, S k, S v) { c.goal_weight = ParseReal(k, v, 0.0, false); },
         [](const C& c) { return FormatReal(c.goal_weight); }}},
@@ -188,7 +188,9 @@ const std::map<std::string, KeyHandler>& Handlers() {
         },
         [](const C& c) { return c.linear_solver; }}},
       {"dense_linear_algebra",
-       {[](C& c, S k, S v) { c.dense_linear_algebra = ParseChoice(k, v, {"eigen", "lapack"}); },
+       {[](C& c, S k, S v) {
+          c.dense_linear_algebra = ParseChoice(k, v, {"auto", "eigen", "lapack"});
+        },
         [](const C& c) { return c.dense_linear_algebra; }}},
       {"initial_trust_region_radius",
        {[](C& c, S k, S v) { c.initial_trust_region_radius = ParseReal(k, v, 0.0, true, 1e16); },
@@ -238,6 +240,20 @@ void FitConfig::SetKey(const std::string& key, const std::string& value) {
 
 double FitConfig::Tikhonov() const { return tikhonov.value_or(field == "igk" ? 1.0 : 1e-2); }
 
+namespace {
+bool CombinedByDefault(const FitConfig& config) {
+  return config.field == "rff" && config.solver == "lm" && config.loss == "velocity";
+}
+}  // namespace
+
+int FitConfig::Features() const { return features.value_or(field == "rff" ? 300 : 900); }
+
+double FitConfig::TrajectoryWeight() const {
+  return trajectory_weight.value_or(CombinedByDefault(*this) ? 1.0 : 0.0);
+}
+
+bool FitConfig::LearnA() const { return learn_a.value_or(TrajectoryWeight() > 0.0); }
+
 std::map<std::string, std::string> FitConfig::ToMap() const {
   std::map<std::string, std::string> values;
   for (const auto& [key, handler] : Handlers()) values[key] = handler.get(*this);
@@ -279,11 +295,11 @@ void FitConfig::Validate() const {
                      "barrier: set barrier_rounds > 0, barrier_schedule = from_start or "
                      "barrier_weight = 0");
   }
-  if (trajectory_weight > 0.0 && loss == "trajectory") {
+  if (TrajectoryWeight() > 0.0 && loss == "trajectory") {
     throw InputError("trajectory_weight adds the trajectory loss to the velocity or latent loss; "
                      "with loss = trajectory leave it at 0");
   }
-  if (goal_weight > 0.0 && loss != "trajectory" && !(trajectory_weight > 0.0)) {
+  if (goal_weight > 0.0 && loss != "trajectory" && !(TrajectoryWeight() > 0.0)) {
     throw InputError("goal_weight weights the trajectory loss's last samples: it needs loss = "
                      "trajectory or trajectory_weight > 0");
   }

@@ -28,7 +28,9 @@ struct FitConfig {
 
   // Field.
   std::string field = "rff";            // rff | igk | mlp
-  int features = 900;                   // rff, igk (igk: rounded to a full grid)
+  // rff, igk (igk: rounded to a full grid); unset, the field's default
+  // (Features()).
+  std::optional<int> features;
   double width = 60.0;                  // kernel width l
   // kernel-exp-minus-l: alpha ~ N(0, 2 l I); seed-document: N(0, l I)
   std::string rff_frequencies = "kernel-exp-minus-l";
@@ -48,10 +50,12 @@ struct FitConfig {
 
   // Loss and latent dynamics.
   std::string loss = "velocity";        // velocity | latent | trajectory
-  bool learn_a = false;
+  // Learn A = L L^T + eps I; unset, LearnA().
+  std::optional<bool> learn_a;
   // Weight of the trajectory loss R3 added to the velocity (or latent) loss;
-  // 0: the loss alone (problems/demonstration_fit_problem.hpp).
-  double trajectory_weight = 0.0;
+  // 0: the loss alone (problems/demonstration_fit_problem.hpp); unset,
+  // TrajectoryWeight().
+  std::optional<double> trajectory_weight;
   // Extra weight of each demonstration's last sample in R3 (needs R3: loss
   // trajectory or trajectory_weight > 0).
   double goal_weight = 0.0;
@@ -111,9 +115,11 @@ struct FitConfig {
   // the path of a model file
   std::string warm_start = "ridge";
   double ridge_lambda = 1e-2;
-  int iterations = 50;                  // lm
-  std::string linear_solver = "dense_normal_cholesky";
-  std::string dense_linear_algebra = "eigen";  // lm: eigen | lapack
+  int iterations = 20;                  // lm
+  std::string linear_solver = "dense_qr";
+  // lm: auto (lapack when the loaded BLAS is OpenBLAS, else eigen) | eigen |
+  // lapack
+  std::string dense_linear_algebra = "auto";
   double initial_trust_region_radius = 1e4;     // lm: Ceres's 1/mu_0
   int epochs = 5000;                    // adam
   double learning_rate = 1e-3;          // adam
@@ -136,6 +142,16 @@ struct FitConfig {
   // (-0.45, 0.6), after the barrier's rounds); at 1, 25 of the 26
   // single-pattern shapes are `checked` (results/invertibility_k8).
   double Tikhonov() const;
+  // The defaults of the plain fit (results/accuracy, accuracy_combined_m300:
+  // on the 26 single-pattern LASA shapes the combined objective at m = 300
+  // has 0.42x the mean RMSE of the velocity loss at m = 900 and every model
+  // checked). For an RFF field fitted by LM with the velocity loss, unless
+  // set: m = 300 features, the trajectory loss added with weight 1, and A
+  // learned; otherwise m = 900, no trajectory term, and A learned only when
+  // a trajectory term is there (the combinations the studies measured).
+  int Features() const;
+  double TrajectoryWeight() const;
+  bool LearnA() const;
   // Sets one key from its text value; throws InputError naming the key.
   void SetKey(const std::string& key, const std::string& value);
   // Every key and its current value as text (the provenance of a model).

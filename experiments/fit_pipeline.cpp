@@ -59,10 +59,10 @@ SolverSummary RidgeSolve(const FitConfig& config, const DemonstrationSet& demos,
   }
   RidgeOptions options;
   options.num_threads = config.threads;
-  options.learn_latent_matrix = config.learn_a;
+  options.learn_latent_matrix = config.LearnA();
   Eigen::MatrixXd A = latent->A();
   SolverSummary summary = SolveRidge(data, options, field, &A);
-  if (config.learn_a) {
+  if (config.LearnA()) {
     // Store the learned A as L L^T + eps I with eps below the ridge's
     // eigenvalue floor, so that A - eps I is positive definite.
     const double eps = 0.5 * options.latent_min_eigenvalue;
@@ -98,7 +98,7 @@ SolverSummary SolveFromCurrent(const FitConfig& config, const DemonstrationSet& 
   const std::unique_ptr<Flow> flow = MakeFlow(model->flow, flow_threads);
   DemonstrationFitOptions problem_options;
   problem_options.loss = LossFromString(config.loss);
-  problem_options.trajectory_weight = config.trajectory_weight;
+  problem_options.trajectory_weight = config.TrajectoryWeight();
   problem_options.goal_weight = config.goal_weight;
   problem_options.tikhonov = config.Tikhonov();
   problem_options.collocation = config.collocation;
@@ -304,13 +304,13 @@ nlohmann::json FitStageSeconds::ToJson() const {
 std::unique_ptr<VectorField> MakeField(const FitConfig& config, const DemonstrationSet& demos) {
   const int d = demos.Dim();
   if (config.field == "rff") {
-    return std::make_unique<RffField>(d, config.features, config.width, config.seed,
+    return std::make_unique<RffField>(d, config.Features(), config.width, config.seed,
                                       RffConventionFromString(config.rff_frequencies));
   }
   if (config.field == "igk") {
     const Eigen::MatrixXd x = demos.StackedPositions();
     const int per_dim = std::max(
-        1, static_cast<int>(std::lround(std::pow(static_cast<double>(config.features), 1.0 / d))));
+        1, static_cast<int>(std::lround(std::pow(static_cast<double>(config.Features()), 1.0 / d))));
     return std::make_unique<IgkField>(x.rowwise().minCoeff(), x.rowwise().maxCoeff(), per_dim,
                                       config.width, config.igk_margin);
   }
@@ -380,7 +380,7 @@ FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations) {
   model.flow.horizon = config.horizon;
   model.flow.rtol = config.rtol;
   model.flow.atol = config.atol;
-  model.latent = config.learn_a ? LatentDynamics(Eigen::MatrixXd::Identity(d, d), 1e-3)
+  model.latent = config.LearnA() ? LatentDynamics(Eigen::MatrixXd::Identity(d, d), 1e-3)
                                 : LatentDynamics(d);
   model.goal = demos.goal;
   model.normalisation = demos.normalisation;

@@ -6,7 +6,8 @@
 
 namespace diffeoflow {
 
-// The git description at configure time (e.g. "3f2a9c1b7d0e-dirty").
+// The git description of the source tree when the binary was built (e.g.
+// "3f2a9c1b7d0e-dirty"; "unknown" outside a git checkout).
 std::string CodeVersion();
 
 // SHA-256 of a file's bytes as 64 hex digits (FIPS 180-4); InputError when

@@ -785,10 +785,14 @@ bool IsTimingOrProvenanceColumn(const std::string& column) {
 std::vector<std::string> CompareTables(const Table& table, const Table& reference) {
   std::vector<std::string> differences;
   std::vector<std::pair<int, int>> shared;
-  // A column the reference predates: a fit key behaved as its default when
-  // the reference was made, so the table must hold the default in every
-  // row; a metric has nothing in the reference to compare with.
-  const std::map<std::string, std::string> defaults = FitConfig().ToMap();
+  // A column the reference predates: a fit key behaved as its neutral value
+  // when the reference was made (the value that does what the code did
+  // before the key existed: its default, unless the default has changed
+  // since), so the table must hold that value in every row; a metric has
+  // nothing in the reference to compare with.
+  std::map<std::string, std::string> defaults = FitConfig().ToMap();
+  defaults["trajectory_weight"] = "0";
+  defaults["dense_linear_algebra"] = "eigen";
   for (size_t i = 0; i < table.columns.size(); ++i) {
     const std::string& name = table.columns[i];
     if (IsTimingOrProvenanceColumn(name)) continue;

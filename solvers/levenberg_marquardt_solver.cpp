@@ -35,6 +35,7 @@ LinearSolverType LinearSolverTypeFromString(const std::string& name) {
 
 std::string ToString(DenseLinearAlgebra library) {
   switch (library) {
+    case DenseLinearAlgebra::kAuto: return "auto";
     case DenseLinearAlgebra::kEigen: return "eigen";
     case DenseLinearAlgebra::kLapack: return "lapack";
   }
@@ -42,10 +43,23 @@ std::string ToString(DenseLinearAlgebra library) {
 }
 
 DenseLinearAlgebra DenseLinearAlgebraFromString(const std::string& name) {
-  for (DenseLinearAlgebra library : {DenseLinearAlgebra::kEigen, DenseLinearAlgebra::kLapack}) {
+  for (DenseLinearAlgebra library :
+       {DenseLinearAlgebra::kAuto, DenseLinearAlgebra::kEigen, DenseLinearAlgebra::kLapack}) {
     if (ToString(library) == name) return library;
   }
-  throw InputError("dense_linear_algebra: unknown value '" + name + "' (expected eigen, lapack)");
+  throw InputError("dense_linear_algebra: unknown value '" + name +
+                   "' (expected auto, eigen, lapack)");
+}
+
+namespace {
+// Ceres reaches LAPACK through the shared libraries the system selects, so
+// OpenBLAS is present only when it is the selected BLAS.
+void* OpenBlasSetThreads() { return dlsym(RTLD_DEFAULT, "openblas_set_num_threads"); }
+}  // namespace
+
+DenseLinearAlgebra ResolveDenseLinearAlgebra(DenseLinearAlgebra library) {
+  if (library != DenseLinearAlgebra::kAuto) return library;
+  return OpenBlasSetThreads() != nullptr ? DenseLinearAlgebra::kLapack : DenseLinearAlgebra::kEigen;
 }
 
 bool LevenbergMarquardtOptions::IsValid(std::string* error) const {
@@ -66,14 +80,11 @@ bool LevenbergMarquardtOptions::IsValid(std::string* error) const {
 
 namespace {
 
-// Ceres reaches LAPACK through the shared libraries the system selects, so
-// OpenBLAS is present only when it is the selected BLAS. It would otherwise
-// start one thread per core, whatever the fit's `threads` says.
+// OpenBLAS would otherwise start one thread per core, whatever the fit's
+// `threads` says.
 void SetOpenBlasThreads(int num_threads) {
   using SetThreads = void (*)(int);
-  if (void* symbol = dlsym(RTLD_DEFAULT, "openblas_set_num_threads")) {
-    reinterpret_cast<SetThreads>(symbol)(num_threads);
-  }
+  if (void* symbol = OpenBlasSetThreads()) reinterpret_cast<SetThreads>(symbol)(num_threads);
 }
 
 // One FitProblem block as a Ceres cost function; the row-major block
@@ -225,7 +236,9 @@ SolverSummary SolveLevenbergMarquardt(const FitProblem& problem,
   if (options.linear_solver == LinearSolverType::kSparseNormalCholesky) {
     solver_options.sparse_linear_algebra_library_type = ceres::SUITE_SPARSE;
   }
-  if (options.dense_linear_algebra == DenseLinearAlgebra::kLapack) {
+  const DenseLinearAlgebra dense_linear_algebra =
+      ResolveDenseLinearAlgebra(options.dense_linear_algebra);
+  if (dense_linear_algebra == DenseLinearAlgebra::kLapack) {
     solver_options.dense_linear_algebra_library_type = ceres::LAPACK;
     SetOpenBlasThreads(options.num_threads);
   } else {
@@ -254,7 +267,7 @@ SolverSummary SolveLevenbergMarquardt(const FitProblem& problem,
 
   summary.termination_type = FromCeres(ceres_summary.termination_type);
   summary.message = ceres_summary.message + " (linear solver " + ToString(options.linear_solver) +
-                    ", " + std::to_string(ceres_summary.num_successful_steps) + " accepted / " +
+                    ", " + ToString(dense_linear_algebra) + ", " + std::to_string(ceres_summary.num_successful_steps) + " accepted / " +
                     std::to_string(ceres_summary.num_unsuccessful_steps) + " rejected steps)";
   summary.initial_cost = ceres_summary.initial_cost;
   summary.final_cost = ceres_summary.final_cost;

@@ -42,14 +42,18 @@ LinearSolverType LinearSolverTypeFromString(const std::string& name);
 
 // The dense factorisations behind dense_qr and dense_normal_cholesky.
 enum class DenseLinearAlgebra {
+  kAuto,    // kLapack when the loaded BLAS is OpenBLAS, else kEigen: the reference
+            // BLAS would make LAPACK far slower than Eigen
   kEigen,   // Ceres's Eigen path: single-threaded, the vector ISA Ceres was compiled for
   kLapack,  // LAPACK/BLAS (dgeqrf, dpotrf): whatever libblas.so.3 / liblapack.so.3 the
             // system selects; when that is OpenBLAS it runs on num_threads threads
 };
-// "eigen", "lapack".
+// "auto", "eigen", "lapack".
 std::string ToString(DenseLinearAlgebra library);
 // Inverse of ToString; throws InputError naming the bad value.
 DenseLinearAlgebra DenseLinearAlgebraFromString(const std::string& name);
+// kAuto made concrete for this process (eigen or lapack).
+DenseLinearAlgebra ResolveDenseLinearAlgebra(DenseLinearAlgebra library);
 
 struct LevenbergMarquardtOptions {
   int max_iterations = 50;
@@ -70,7 +74,7 @@ struct LevenbergMarquardtOptions {
   // trust region grows).
   // Pick CGNR only for well-conditioned problems (e.g. larger lambda).
   LinearSolverType linear_solver = LinearSolverType::kDenseNormalCholesky;
-  DenseLinearAlgebra dense_linear_algebra = DenseLinearAlgebra::kEigen;
+  DenseLinearAlgebra dense_linear_algebra = DenseLinearAlgebra::kAuto;
   int num_threads = 1;  // residual/Jacobian evaluation threads (and OpenBLAS's, see above)
   double initial_trust_region_radius = 1e4;     // Ceres default (1/mu_0)
   int max_linear_solver_iterations = 500;       // CGNR only (Ceres default)

@@ -88,14 +88,18 @@ BENCHMARK(BM_Ridge_AlternationRound)->Arg(1)->Arg(2)->Unit(benchmark::kMilliseco
 
 // One LM iteration (plus Ceres's setup and the initial evaluation), per
 // linear solver: 0 dense_qr, 1 dense_normal_cholesky, 3 cgnr; range(1) =
-// threads for residual evaluation.
+// threads for residual evaluation (and OpenBLAS's); range(2) = dense linear
+// algebra: 0 Ceres's Eigen path, 1 LAPACK (the system's; OpenBLAS when it is
+// the selected libblas/liblapack).
 void BM_LevenbergMarquardt_Iteration(benchmark::State& state) {
   const auto& problem = Problem();
   LevenbergMarquardtOptions options;
   options.linear_solver = static_cast<LinearSolverType>(state.range(0));
   options.num_threads = static_cast<int>(state.range(1));
+  options.dense_linear_algebra =
+      state.range(2) == 1 ? DenseLinearAlgebra::kLapack : DenseLinearAlgebra::kEigen;
   options.max_iterations = 1;
-  state.SetLabel(ToString(options.linear_solver));
+  state.SetLabel(ToString(options.linear_solver) + " " + ToString(options.dense_linear_algebra));
   for (auto _ : state) {
     Eigen::VectorXd theta = Eigen::VectorXd::Zero(problem.NumParameters());
     const SolverSummary summary = SolveLevenbergMarquardt(problem, options, &theta);
@@ -104,11 +108,14 @@ void BM_LevenbergMarquardt_Iteration(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_LevenbergMarquardt_Iteration)
-    ->Args({0, 1})
-    ->Args({1, 1})
-    ->Args({1, 2})
-    ->Args({3, 1})
-    ->Args({3, 2})
+    ->Args({0, 1, 0})
+    ->Args({1, 1, 0})
+    ->Args({1, 2, 0})
+    ->Args({3, 1, 0})
+    ->Args({3, 2, 0})
+    ->Args({0, 1, 1})
+    ->Args({0, 2, 1})
+    ->Args({1, 2, 1})
     ->Unit(benchmark::kMillisecond)
     ->Iterations(2);
 

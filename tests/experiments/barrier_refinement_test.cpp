@@ -26,6 +26,9 @@ using testing::SmallSyntheticConfig;
 FitConfig RefinementConfig() {
   FitConfig config;
   config.solver = "lm";
+  // The velocity loss alone: the folding case's data are velocities.
+  config.trajectory_weight = 0.0;
+  config.learn_a = false;
   config.iterations = 100;
   config.threads = 1;
   config.tikhonov = 0.0;  // which alone would shrink the folding weight

@@ -8,6 +8,8 @@
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
+#include <map>
+#include <set>
 #include <sys/wait.h>
 
 #include "experiments/evaluation.hpp"
@@ -193,6 +195,9 @@ TEST(FitPipelineTest, CombinedLossAddsTheTrajectoryTermToTheVelocityLoss) {
   // No quadratic block, so that each loss's cost is its data term alone.
   config.tikhonov = 0.0;
   config.collocation.dv_weight = 0.0;
+  // A fixed, so that the three fits share the warm start.
+  config.learn_a = false;
+  config.trajectory_weight = 0.0;
   const double velocity_only = RunFit(config).summary.initial_cost;
   config.trajectory_weight = 2.0;
   const double combined = RunFit(config).summary.initial_cost;
@@ -237,6 +242,79 @@ TEST(FitConfigTest, EveryKeyRoundTripsThroughText) {
   FitConfig copy;
   for (const auto& [key, value] : defaults.ToMap()) copy.SetKey(key, value);
   EXPECT_EQ(copy.ToMap(), defaults.ToMap());
+}
+
+// Setting a key to a value other than its default changes that key, and only
+// that key, and the changed config round-trips through its text: a setter
+// that does nothing, or writes the wrong member, fails here. A new key
+// without a value below fails too.
+TEST(FitConfigTest, EveryKeySetsItsOwnValueAndNoOther) {
+  const std::map<std::string, std::string> other = {
+      {"atol", "0.125"}, {"barrier_check_points", "21"}, {"barrier_rounds", "2"},
+      {"barrier_schedule", "from_start"}, {"barrier_weight", "5"}, {"batch_blocks", "3"},
+      {"certify", "false"}, {"certify_resolution", "11"}, {"collocation", "random"},
+      {"collocation_box_scale", "2"}, {"collocation_points", "9"}, {"data", "some/folder"},
+      {"dense_linear_algebra", "eigen"}, {"det_floor", "0.5"}, {"epochs", "7"},
+      {"features", "30"}, {"field", "mlp"}, {"goal_weight", "4"},
+      {"holdout", "leave_one_out"}, {"horizon", "1.5"}, {"igk_margin", "0.25"},
+      {"initial_trust_region_radius", "2"}, {"integrator", "cvodes"}, {"iterations", "3"},
+      {"learn_a", "false"}, {"learning_rate", "0.5"}, {"linear_solver", "cgnr"},
+      {"loss", "trajectory"}, {"max_steps", "9"}, {"mlp_hidden", "8,6,4"},
+      {"rff_frequencies", "seed-document"}, {"ridge_lambda", "0.25"}, {"rtol", "0.001"},
+      {"seed", "17"}, {"shape", "Angle"}, {"smoothness_weight", "0.5"},
+      {"solver", "adam"}, {"steps", "5"}, {"steps_rule", "bound"}, {"threads", "1"},
+      {"tikhonov", "0.75"}, {"trajectory_weight", "2"}, {"value_weight", "3"},
+      {"warm_start", "none"}, {"width", "12"}};
+  const std::map<std::string, std::string> defaults = FitConfig().ToMap();
+  for (const auto& [key, value] : defaults) {
+    ASSERT_EQ(other.count(key), 1u) << "no test value for key " << key;
+    ASSERT_NE(other.at(key), value) << key;
+    FitConfig config;
+    config.SetKey(key, other.at(key));
+    const std::map<std::string, std::string> changed = config.ToMap();
+    EXPECT_EQ(changed.at(key), other.at(key)) << key;
+    // Keys whose default follows another key's value.
+    const std::map<std::string, std::set<std::string>> follows = {
+        {"field", {"tikhonov", "features", "trajectory_weight", "learn_a"}},
+        {"solver", {"trajectory_weight", "learn_a"}},
+        {"loss", {"trajectory_weight", "learn_a"}},
+        {"trajectory_weight", {"learn_a"}}};
+    for (const auto& [name, default_value] : defaults) {
+      if (name == key || (follows.count(key) && follows.at(key).count(name))) continue;
+      EXPECT_EQ(changed.at(name), default_value) << "setting " << key << " changed " << name;
+    }
+    FitConfig copy;
+    for (const auto& [name, text] : changed) copy.SetKey(name, text);
+    EXPECT_EQ(copy.ToMap(), changed) << key;
+  }
+  EXPECT_EQ(other.size(), defaults.size()) << "a test value for a key that does not exist";
+}
+
+// The plain fit's objective (results/accuracy) applies where it was studied:
+// RFF, LM, velocity loss; elsewhere the keys keep their earlier defaults.
+TEST(FitConfigTest, PlainFitDefaultsFollowFieldSolverAndLoss) {
+  auto resolved = [](const std::vector<std::pair<std::string, std::string>>& keys) {
+    FitConfig config;
+    for (const auto& [key, value] : keys) config.SetKey(key, value);
+    const auto map = config.ToMap();
+    return map.at("features") + " " + map.at("trajectory_weight") + " " + map.at("learn_a");
+  };
+  EXPECT_EQ(resolved({}), "300 1 true");
+  EXPECT_EQ(resolved({{"field", "igk"}}), "900 0 false");
+  EXPECT_EQ(resolved({{"solver", "adam"}}), "300 0 false");
+  EXPECT_EQ(resolved({{"loss", "latent"}}), "300 0 false");
+  EXPECT_EQ(resolved({{"loss", "trajectory"}}), "300 0 false");
+  EXPECT_EQ(resolved({{"trajectory_weight", "0"}}), "300 0 false");
+  // Set, a key holds whatever the others say, in either order.
+  EXPECT_EQ(resolved({{"features", "900"}, {"learn_a", "false"}}), "900 1 false");
+  EXPECT_EQ(resolved({{"trajectory_weight", "2"}, {"field", "igk"}}), "900 2 true");
+  EXPECT_EQ(resolved({{"field", "igk"}, {"trajectory_weight", "2"}}), "900 2 true");
+  // The trajectory loss alone is valid with the defaults; adding R3 to it is not.
+  FitConfig trajectory;
+  trajectory.SetKey("loss", "trajectory");
+  EXPECT_NO_THROW(trajectory.Validate());
+  trajectory.SetKey("trajectory_weight", "1");
+  EXPECT_THROW(trajectory.Validate(), InputError);
 }
 
 TEST(FitConfigTest, TikhonovDefaultsByFieldUnlessSet) {

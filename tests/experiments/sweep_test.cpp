@@ -284,21 +284,25 @@ TEST(SweepTableTest, ColumnsNewerThanTheReferenceAreDefaultKeysOrMetrics) {
     for (auto& row : t.rows) row.erase(row.begin() + c);
     return t;
   };
-  // A reference made before the key existed.
+  // A reference made before the key existed: the table must hold the value
+  // that did what the code did then (0, no trajectory term), not today's
+  // default (1 for this RFF + LM + velocity config).
   const Table older = without(table, "trajectory_weight");
-  ASSERT_EQ(table.rows[0][table.Column("trajectory_weight")],
-            FitConfig().ToMap().at("trajectory_weight"));
-  EXPECT_TRUE(CompareTables(table, older).empty());
-  Table changed = table;
+  ASSERT_EQ(table.rows[0][table.Column("trajectory_weight")], "1");
+  Table neutral = table;
+  for (auto& row : neutral.rows) row[neutral.Column("trajectory_weight")] = "0";
+  EXPECT_TRUE(CompareTables(neutral, older).empty());
+  EXPECT_EQ(CompareTables(table, older).size(), table.rows.size());
+  Table changed = neutral;
   changed.rows[1][changed.Column("trajectory_weight")] = "3";
   const auto differences = CompareTables(changed, older);
   ASSERT_EQ(differences.size(), 1u);
   EXPECT_NE(differences[0].find("trajectory_weight"), std::string::npos);
   // A metric the reference predates has nothing to compare with; one the
   // reference has and the table lacks is a difference.
-  changed = table;
+  changed = neutral;
   changed.rows[0][changed.Column("speed_ratio")] = "1.5";
-  EXPECT_TRUE(CompareTables(changed, without(table, "speed_ratio")).empty());
+  EXPECT_TRUE(CompareTables(changed, without(neutral, "speed_ratio")).empty());
   EXPECT_EQ(CompareTables(without(table, "rmse"), table).size(), 1u);
   // So is a key the table lacks.
   EXPECT_EQ(CompareTables(older, table).size(), 1u);

@@ -4,6 +4,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include <nlohmann/json.hpp>
 
 #include "integrators/errors.hpp"
@@ -134,7 +136,21 @@ TEST(SolverSummaryTest, NamesReportAndJson) {
   unknown.log[0].gradient_norm = std::numeric_limits<double>::quiet_NaN();
   nlohmann::json k = unknown;
   EXPECT_TRUE(k.at("log")[0].at("gradient_norm").is_null());
-  EXPECT_NO_THROW((void)k.dump());
+  // The text is valid JSON with the unknown value as null, and parses back.
+  const std::string text = k.dump();
+  EXPECT_NE(text.find("\"gradient_norm\":null"), std::string::npos) << text;
+  EXPECT_EQ(nlohmann::json::parse(text), k);
+
+  // LM says where its time went; a solver that does not know writes null.
+  EXPECT_TRUE(std::isfinite(summary.evaluation_seconds));
+  EXPECT_GE(summary.evaluation_seconds, 0.0);
+  EXPECT_GE(summary.linear_solver_seconds, 0.0);
+  EXPECT_LE(summary.evaluation_seconds + summary.linear_solver_seconds,
+            summary.wall_time_seconds * 1.01 + 1e-3);
+  EXPECT_NE(summary.BriefReport().find("[evaluation "), std::string::npos);
+  EXPECT_DOUBLE_EQ(j.at("evaluation_seconds").get<double>(), summary.evaluation_seconds);
+  EXPECT_TRUE(nlohmann::json(SolverSummary()).at("evaluation_seconds").is_null());
+  EXPECT_EQ(SolverSummary().BriefReport().find("[evaluation "), std::string::npos);
 }
 
 }  // namespace
