@@ -23,6 +23,8 @@
 
 namespace diffeoflow {
 
+class BatchedTapeField;
+
 class VectorField {
  public:
   // Per-thread scratch space, so that evaluation never allocates. Make one
@@ -98,6 +100,47 @@ class VectorField {
                                          const double* DV_bar, double* s_bar,
                                          double* theta_bar, int slot,
                                          Workspace& workspace) const;
+
+  // Optional capability: the tape above for a block of states at once
+  // (BatchedTapeField below), or null when the field has none. Integrators
+  // that find it process points in blocks; the per-point calls stay valid.
+  virtual const BatchedTapeField* Batched() const { return nullptr; }
+};
+
+// The tape of VectorField for n states at a time. A field whose per-state
+// work is small dense products (MlpField: 50 x 50 matrix-vector products)
+// turns them into matrix-matrix products over the block, which is where a
+// CPU reaches its arithmetic throughput. Storage is column-major, one column
+// per state (d = Dim(), n <= max_points):
+//   s, v, s_bar, v_bar   d x n
+//   DV, DV_bar           (d*d) x n, column p holds DV(s_p) as DV[a + d*b]
+// Semantics, column by column, equal the per-state tape:
+//   ws = NewBatchTapeWorkspace(max_points, num_slots)
+//   EvaluateBatchForTape(n, s, v, DV, k, ws)        == EvaluateForTape per column
+//   AccumulateAdjointBatchFromTape(n, v_bar, DV_bar, s_bar, theta_bar, k, ws)
+//       s_bar (d x n) += per-column state adjoints,
+//       theta_bar (P) += the sum over the n columns,
+// valid while slot k's last EvaluateBatchForTape was with the same n and the
+// current parameters. Results agree with the per-state calls up to rounding
+// (the sums over columns and the elementwise functions may be ordered or
+// evaluated differently), and depend on n and on the grouping of states
+// into blocks, never on threads.
+class BatchedTapeField {
+ public:
+  virtual ~BatchedTapeField() = default;
+  // Throws std::invalid_argument for max_points < 1 or num_slots < 0.
+  virtual std::unique_ptr<VectorField::Workspace> NewBatchTapeWorkspace(
+      int max_points, int num_slots) const = 0;
+  // DV is required. Throws std::invalid_argument for a slot outside the
+  // workspace's tape or n outside [1, max_points].
+  virtual void EvaluateBatchForTape(int n, const double* s, double* v, double* DV, int slot,
+                                    VectorField::Workspace& workspace) const = 0;
+  // DV_bar may be null (treated as zero). Throws std::invalid_argument for
+  // a slot outside the tape or an n other than the slot's record.
+  virtual void AccumulateAdjointBatchFromTape(int n, const double* v_bar,
+                                              const double* DV_bar, double* s_bar,
+                                              double* theta_bar, int slot,
+                                              VectorField::Workspace& workspace) const = 0;
 };
 
 }  // namespace diffeoflow

@@ -30,6 +30,15 @@
 // parameter order above from std::mt19937_64(seed) with
 // U01 = ((rng() >> 11) + 0.5) * 2^-53, value = bound (2 U01 - 1).
 //
+// Batched tape (BatchedTapeField, problems/mlp_field_batch.cpp): a block of
+// n states runs the same recurrences with [a_l | T_l] of all states side by
+// side, n_l x ((1 + d) n) (state p in columns p (1 + d) .. p (1 + d) + d),
+// so that each layer's W_l [a | T], W_l^T [zbar | Zbar] and
+// [zbar | Zbar] [a | T]^T are matrix-matrix products (BlockGemm), and the
+// parameter gradient of the block is summed inside the product. elu on the
+// block uses FastExp (within 2 ulp of std::exp) instead of std::expm1, so
+// batched and per-state results agree to rounding, not bit for bit.
+//
 // The full state (for a model file): the layer sizes and theta (P). The seed
 // only generated the initial theta. Restore with MlpField(layers, any seed)
 // followed by SetParameters(theta).
@@ -44,7 +53,7 @@ namespace diffeoflow {
 
 struct MlpForwardRecord;  // mlp_field.cpp
 
-class MlpField final : public VectorField {
+class MlpField final : public VectorField, public BatchedTapeField {
  public:
   // layers = [d, n_1, ..., n_{L-1}, d], at least [d, d]; every size >= 1 and
   // the first equal to the last. Throws InputError otherwise.
@@ -90,7 +99,16 @@ class MlpField final : public VectorField {
                                  double* s_bar, double* theta_bar, int slot,
                                  Workspace& workspace) const override;
 
+  const BatchedTapeField* Batched() const override { return this; }
+  std::unique_ptr<Workspace> NewBatchTapeWorkspace(int max_points, int num_slots) const override;
+  void EvaluateBatchForTape(int n, const double* s, double* v, double* DV, int slot,
+                            Workspace& workspace) const override;
+  void AccumulateAdjointBatchFromTape(int n, const double* v_bar, const double* DV_bar,
+                                      double* s_bar, double* theta_bar, int slot,
+                                      Workspace& workspace) const override;
+
  private:
+  class MlpBatchWorkspace;
   class MlpWorkspace;
   // Fills the record's [a_l | T_l] with the first `columns` columns
   // (1: value only, 1 + d: value and tangents).
