@@ -88,6 +88,8 @@ bool ExplicitRkFlow::Options::IsValid(std::string* error) const {
     message << "newton_max_iterations must be >= 1, got " << newton_max_iterations;
   } else if (!(newton_tolerance > 0.0)) {
     message << "newton_tolerance must be > 0, got " << newton_tolerance;
+  } else if (batch_points < 0) {
+    message << "batch_points must be >= 0, got " << batch_points;
   } else {
     return true;
   }
@@ -606,6 +608,198 @@ bool ExplicitRkFlow::ChunkedAdjoint(const VectorField& field, int num_points,
   return !failed;
 }
 
+class ExplicitRkFlow::BlockWorkspace {
+ public:
+  BlockWorkspace(const BatchedTapeField& batched, int d, int block, int num_stages_total)
+      : d(d), B(block), field_workspace(batched.NewBatchTapeWorkspace(block, num_stages_total)) {
+    const int dd = d * d;
+    for (Eigen::MatrixXd* m : {&y, &y_next, &k, &y_bar, &y_bar_out, &s_bar, &s_bar_next, &k_bar,
+                               &z_bar}) {
+      m->setZero(d, B);
+    }
+    for (Eigen::MatrixXd* m : {&Y, &Y_next, &K, &Y_bar, &Y_bar_out, &S_bar, &S_bar_next, &K_bar,
+                               &DV_bar, &J_bar}) {
+      m->setZero(dd, B);
+    }
+    stage_s.setZero(d, static_cast<Eigen::Index>(B) * num_stages_total);
+    stage_S.setZero(dd, static_cast<Eigen::Index>(B) * num_stages_total);
+    stage_DV.setZero(dd, static_cast<Eigen::Index>(B) * num_stages_total);
+  }
+  int d, B;
+  std::unique_ptr<VectorField::Workspace> field_workspace;
+  // One column per point of the block (J-like quantities: d x d per column).
+  Eigen::MatrixXd y, y_next, k, Y, Y_next, K;
+  // Adjoint record: stage col's block occupies columns [col B, col B + B).
+  Eigen::MatrixXd stage_s, stage_S, stage_DV;
+  Eigen::MatrixXd y_bar, y_bar_out, s_bar, s_bar_next, k_bar;
+  Eigen::MatrixXd Y_bar, Y_bar_out, S_bar, S_bar_next, K_bar, DV_bar;
+  Eigen::MatrixXd z_bar, J_bar;  // the block's cotangents
+};
+
+bool ExplicitRkFlow::UsesBatchedAdjoint(const VectorField& field) const {
+  return options_.batch_points > 0 && field.Batched() != nullptr;
+}
+
+template <int D>
+void ExplicitRkFlow::BlockForward(const BatchedTapeField& batched,
+                                  const Eigen::Ref<const Eigen::MatrixXd>& x, int first, int nb,
+                                  bool with_J, BlockWorkspace& ws) const {
+  using T = Types<D>;
+  const int d = ws.d, B = ws.B;
+  const int num_stages = tableau_.num_stages;
+  const double h = StepSize();
+  VectorField::Workspace& fws = *ws.field_workspace;
+  ws.y.leftCols(nb) = x.middleCols(first, nb);
+  if (with_J) {
+    for (int p = 0; p < nb; ++p) Eigen::Map<typename T::Mat>(ws.Y.col(p).data(), d, d).setIdentity();
+  }
+  for (int n = 0; n < options_.steps; ++n) {
+    auto y = ws.y.leftCols(nb);
+    auto y_next = ws.y_next.leftCols(nb);
+    auto k = ws.k.leftCols(nb);
+    auto Y = ws.Y.leftCols(nb);
+    auto Y_next = ws.Y_next.leftCols(nb);
+    auto K = ws.K.leftCols(nb);
+    for (int i = 0; i < num_stages; ++i) {
+      const double ah = tableau_.a[i] * h;
+      const double bh = tableau_.b[i] * h;
+      const int col = n * num_stages + i;
+      const Eigen::Index offset = static_cast<Eigen::Index>(B) * col;
+      auto s = ws.stage_s.middleCols(offset, nb);
+      auto S = ws.stage_S.middleCols(offset, nb);
+      auto DV = ws.stage_DV.middleCols(offset, nb);
+      if (i == 0) {
+        s = y;
+        if (with_J) S = Y;
+      } else {
+        s = y + ah * k;
+        if (with_J) S = Y + ah * K;
+      }
+      batched.EvaluateBatchForTape(nb, s.data(), k.data(), DV.data(), col, fws);
+      if (i == 0) {
+        y_next = y + bh * k;
+      } else {
+        y_next += bh * k;
+      }
+      if (!with_J) continue;
+      for (int p = 0; p < nb; ++p) {
+        Eigen::Map<typename T::Mat>(K.col(p).data(), d, d) =
+            Eigen::Map<const typename T::Mat>(DV.col(p).data(), d, d)
+                .lazyProduct(Eigen::Map<const typename T::Mat>(S.col(p).data(), d, d));
+      }
+      if (i == 0) {
+        Y_next = Y + bh * K;
+      } else {
+        Y_next += bh * K;
+      }
+    }
+    ws.y.swap(ws.y_next);
+    if (with_J) ws.Y.swap(ws.Y_next);
+  }
+}
+
+template <int D>
+void ExplicitRkFlow::BlockReverse(const BatchedTapeField& batched, int nb, bool with_J,
+                                  double* theta_bar, BlockWorkspace& ws) const {
+  using T = Types<D>;
+  const int d = ws.d, B = ws.B;
+  const int num_stages = tableau_.num_stages;
+  const double h = StepSize();
+  VectorField::Workspace& fws = *ws.field_workspace;
+  auto y_bar = ws.y_bar.leftCols(nb);
+  auto y_bar_out = ws.y_bar_out.leftCols(nb);
+  auto s_bar = ws.s_bar.leftCols(nb);
+  auto s_bar_next = ws.s_bar_next.leftCols(nb);
+  auto k_bar = ws.k_bar.leftCols(nb);
+  auto Y_bar = ws.Y_bar.leftCols(nb);
+  auto Y_bar_out = ws.Y_bar_out.leftCols(nb);
+  auto S_bar = ws.S_bar.leftCols(nb);
+  auto S_bar_next = ws.S_bar_next.leftCols(nb);
+  auto K_bar = ws.K_bar.leftCols(nb);
+  auto DV_bar = ws.DV_bar.leftCols(nb);
+  y_bar_out = ws.z_bar.leftCols(nb);
+  if (with_J) Y_bar_out = ws.J_bar.leftCols(nb);
+  for (int n = options_.steps - 1; n >= 0; --n) {
+    y_bar = y_bar_out;
+    if (with_J) Y_bar = Y_bar_out;
+    for (int i = num_stages - 1; i >= 0; --i) {
+      const int col = n * num_stages + i;
+      const Eigen::Index offset = static_cast<Eigen::Index>(B) * col;
+      const double bh = tableau_.b[i] * h;
+      const double ah_next = i + 1 < num_stages ? tableau_.a[i + 1] * h : 0.0;
+      k_bar = bh * y_bar_out;
+      if (i + 1 < num_stages) k_bar += ah_next * s_bar_next;
+      if (with_J) {
+        K_bar = bh * Y_bar_out;
+        if (i + 1 < num_stages) K_bar += ah_next * S_bar_next;
+        for (int p = 0; p < nb; ++p) {
+          Eigen::Map<const typename T::Mat> DV(ws.stage_DV.col(offset + p).data(), d, d);
+          Eigen::Map<const typename T::Mat> S(ws.stage_S.col(offset + p).data(), d, d);
+          Eigen::Map<const typename T::Mat> Kb(K_bar.col(p).data(), d, d);
+          Eigen::Map<typename T::Mat>(DV_bar.col(p).data(), d, d) = Kb.lazyProduct(S.transpose());
+          Eigen::Map<typename T::Mat>(S_bar.col(p).data(), d, d) = DV.transpose().lazyProduct(Kb);
+        }
+        Y_bar += S_bar;
+        S_bar_next = S_bar;
+      }
+      s_bar.setZero();
+      batched.AccumulateAdjointBatchFromTape(nb, k_bar.data(), with_J ? DV_bar.data() : nullptr,
+                                             s_bar.data(), theta_bar, col, fws);
+      y_bar += s_bar;
+      s_bar_next = s_bar;
+    }
+    y_bar_out = y_bar;
+    if (with_J) Y_bar_out = Y_bar;
+  }
+}
+
+template <int D, typename BlockCotangent>
+bool ExplicitRkFlow::BatchedAdjoint(const VectorField& field,
+                                    const Eigen::Ref<const Eigen::MatrixXd>& x, bool with_J,
+                                    BlockCotangent&& cotangent, Eigen::VectorXd* theta_bar,
+                                    Eigen::MatrixXd* x_bar) const {
+  const BatchedTapeField& batched = *field.Batched();
+  const int d = field.Dim(), P = field.NumParameters();
+  const int N = static_cast<int>(x.cols());
+  const int B = options_.batch_points;
+  theta_bar->setZero(P);
+  const int num_blocks = (N + B - 1) / B;
+  const int threads =
+      std::max(1, std::min(options_.num_threads, std::min(num_blocks, kWaveChunks)));
+  std::vector<std::unique_ptr<BlockWorkspace>> workspaces(threads);
+  Eigen::MatrixXd block_gradients(P, std::min(num_blocks, kWaveChunks));
+  std::atomic<bool> failed{false};
+  for (int wave = 0; wave < num_blocks && !failed; wave += kWaveChunks) {
+    const int wave_blocks = std::min(kWaveChunks, num_blocks - wave);
+    block_gradients.leftCols(wave_blocks).setZero();
+    ParallelFor(wave_blocks, threads, [&](int begin, int end, int t) {
+      if (!workspaces[t]) {
+        workspaces[t] = std::make_unique<BlockWorkspace>(batched, d, B,
+                                                         options_.steps * tableau_.num_stages);
+      }
+      BlockWorkspace& ws = *workspaces[t];
+      for (int c = begin; c < end; ++c) {
+        if (failed.load(std::memory_order_relaxed)) return;
+        const int first = (wave + c) * B;
+        const int nb = std::min(B, N - first);
+        BlockForward<D>(batched, x, first, nb, with_J, ws);
+        if (with_J) ws.J_bar.leftCols(nb).setZero();
+        for (int p = 0; p < nb; ++p) {
+          if (!cotangent(t, first + p, p, ws)) {
+            failed = true;
+            return;
+          }
+        }
+        BlockReverse<D>(batched, nb, with_J, block_gradients.col(c).data(), ws);
+        if (x_bar) x_bar->middleCols(first, nb) = ws.y_bar_out.leftCols(nb);
+      }
+    });
+    // Block order, independent of the thread count: bit-identical sums.
+    for (int c = 0; c < wave_blocks; ++c) *theta_bar += block_gradients.col(c);
+  }
+  return !failed;
+}
+
 void ExplicitRkFlow::Adjoint(const VectorField& field, const Eigen::Ref<const Eigen::MatrixXd>& x,
                              const Eigen::Ref<const Eigen::MatrixXd>& z_bar,
                              const Eigen::Ref<const Eigen::MatrixXd>& J_bar,
@@ -623,6 +817,17 @@ void ExplicitRkFlow::Adjoint(const VectorField& field, const Eigen::Ref<const Ei
     throw std::invalid_argument(message.str());
   }
   if (x_bar) x_bar->resize(d, N);
+  if (UsesBatchedAdjoint(field) && N > 0) {
+    DispatchDim(d, [&](auto dim) {
+      constexpr int D = decltype(dim)::value;
+      BatchedAdjoint<D>(field, x, with_J, [&](int, int i, int p, BlockWorkspace& ws) {
+        ws.z_bar.col(p) = z_bar.col(i);
+        if (with_J) ws.J_bar.col(p) = J_bar.col(i);
+        return true;
+      }, theta_bar, x_bar);
+    });
+    return;
+  }
   DispatchDim(d, [&](auto dim) {
     constexpr int D = decltype(dim)::value;
     ChunkedAdjoint(field, N, theta_bar, [&](int, int i, PointWorkspace& ws, double* gradient) {
@@ -648,6 +853,16 @@ bool ExplicitRkFlow::FusedAdjoint(const VectorField& field,
   }
   if (x_bar) x_bar->resize(d, N);
   bool ok = true;
+  if (UsesBatchedAdjoint(field) && N > 0) {
+    DispatchDim(d, [&](auto dim) {
+      constexpr int D = decltype(dim)::value;
+      ok = BatchedAdjoint<D>(field, x, jacobian, [&](int t, int i, int p, BlockWorkspace& ws) {
+        return cotangent(t, i, ws.y.col(p).data(), jacobian ? ws.Y.col(p).data() : nullptr,
+                         ws.z_bar.col(p).data(), jacobian ? ws.J_bar.col(p).data() : nullptr);
+      }, theta_bar, x_bar);
+    });
+    return ok;
+  }
   DispatchDim(d, [&](auto dim) {
     constexpr int D = decltype(dim)::value;
     ok = ChunkedAdjoint(field, N, theta_bar,

@@ -71,6 +71,19 @@
 // fixed chunk of kAdjointChunk points (in point order within a chunk) and sums
 // the chunk results in chunk order, so theta_bar is bit-identical for any
 // thread count as well.
+//
+// Batched adjoint. When the field has batched kernels (VectorField::Batched)
+// and Options::batch_points = B > 0, Adjoint and FusedAdjoint run the same
+// recurrences on blocks of B consecutive points (the last block may be
+// shorter): each stage is one EvaluateBatchForTape and one
+// AccumulateAdjointBatchFromTape over the block's columns, the d x d
+// operations above run column by column. A block is the chunk of the sum:
+// theta_bar is the blocks' gradients added in block order, bit-identical for
+// any thread count, and equal to the per-point path up to rounding (sums
+// reordered; it depends on B). x_bar and the cotangents' inputs z_i, J_i
+// are per point as before. Per thread the block workspace holds the adjoint
+// record of B points (d + 2 d^2 doubles per point and stage) plus the
+// field's batched tape.
 #include <Eigen/Core>
 #include <Eigen/LU>
 #include <functional>
@@ -109,6 +122,9 @@ class ExplicitRkFlow : public Flow {
     // max(1, max_a |z_a|); fail after newton_max_iterations steps.
     int newton_max_iterations = 30;
     double newton_tolerance = 1e-12;
+    // Points per block of the batched adjoint (see header comment); 0 keeps
+    // the per-point path even for fields with batched kernels.
+    int batch_points = 64;
 
     // False with a message naming the offending option otherwise.
     bool IsValid(std::string* error) const;
@@ -261,6 +277,22 @@ class ExplicitRkFlow : public Flow {
   template <typename PointBody>
   bool ChunkedAdjoint(const VectorField& field, int num_points, Eigen::VectorXd* theta_bar,
                       PointBody&& point) const;
+
+  // The batched adjoint (see header comment). cotangent(t, i, p, ws) fills
+  // column p of the block's z_bar (and J_bar, zeroed before, when
+  // with_J) for point i from the block's forward results; false aborts.
+  class BlockWorkspace;
+  bool UsesBatchedAdjoint(const VectorField& field) const;
+  template <int D, typename BlockCotangent>
+  bool BatchedAdjoint(const VectorField& field, const Eigen::Ref<const Eigen::MatrixXd>& x,
+                      bool with_J, BlockCotangent&& cotangent, Eigen::VectorXd* theta_bar,
+                      Eigen::MatrixXd* x_bar) const;
+  template <int D>
+  void BlockForward(const BatchedTapeField& batched, const Eigen::Ref<const Eigen::MatrixXd>& x,
+                    int first, int nb, bool with_J, BlockWorkspace& ws) const;
+  template <int D>
+  void BlockReverse(const BatchedTapeField& batched, int nb, bool with_J, double* theta_bar,
+                    BlockWorkspace& ws) const;
 
   Options options_;
   Tableau tableau_;

@@ -40,7 +40,10 @@
 // point one forward sweep, the cotangent above from that sweep's z_i, J_i,
 // and the reverse sweep, so no dz/dtheta, dJ/dtheta ((d + d^2) x P per
 // point) is formed or stored and the forward sweep runs once; then z*_bar
-// through Adjoint for the goal alone. Threads: the flow's num_threads, over
+// through Adjoint for the goal alone. For a field with batched kernels
+// (MlpField) the flow runs these sweeps on blocks of points
+// (ExplicitRkFlow::Options::batch_points) with the cotangent still formed
+// point by point between them. Threads: the flow's num_threads, over
 // points; the result is bit-identical for any thread count (per-point costs
 // and cotangent parts are summed in point order).
 // Other losses and flows use FitProblem's default J^T r.
