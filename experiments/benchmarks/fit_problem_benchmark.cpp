@@ -5,6 +5,16 @@
 //       K = 4, T = 2, by the adjoint (DemonstrationFitProblem's override:
 //       ExplicitRkFlow::FusedAdjoint, one forward sweep per point).
 //       Argument: the flow's thread count. Target: < 0.2 s on 2 threads.
+//       MlpField has batched kernels (BatchedTapeField), so this runs the
+//       flow's batched adjoint, blocks of ExplicitRkFlow::Options'
+//       default batch_points.
+//   BM_VelocityLossGradient_MlpBlockSize
+//       the batched gradient on 1 thread for several batch_points
+//       (argument): how the block size trades the products' efficiency
+//       against the tape's size (16 stage records of the block per thread).
+//   BM_VelocityLossGradient_MlpPerPoint
+//       the same gradient with batch_points = 0: the per-point adjoint, so
+//       that one run gives the batched path's speed-up as a ratio.
 //   BM_VelocityLossGradient_MlpForwardSensitivities
 //       the same gradient by the default J^T r from dense forward
 //       sensitivities (FitProblem::CostAndGradient), for comparison.
@@ -35,7 +45,9 @@ std::optional<std::string> DataFolder() {
   return std::string("/work/shared/lasa");
 }
 
-void RunVelocityGradient(benchmark::State& state, bool adjoint) {
+// batch_points < 0: the flow's default.
+void RunVelocityGradient(benchmark::State& state, bool adjoint, int threads,
+                         int batch_points = -1) {
   DemonstrationSet demos;
   try {
     demos = LoadShape("Angle", DataFolder());
@@ -44,7 +56,9 @@ void RunVelocityGradient(benchmark::State& state, bool adjoint) {
     return;
   }
   const MlpField field(2, 1);
-  const ExplicitRkFlow flow = SeedFlow(static_cast<int>(state.range(0)));
+  ExplicitRkFlow::Options flow_options = SeedFlow(threads).options();
+  if (batch_points >= 0) flow_options.batch_points = batch_points;
+  const ExplicitRkFlow flow(flow_options);
   DemonstrationFitOptions options;
   options.loss = Loss::kVelocity;
   const DemonstrationFitProblem problem(demos, field, flow, LatentDynamics(2), options);
@@ -70,11 +84,33 @@ void RunVelocityGradient(benchmark::State& state, bool adjoint) {
   state.SetItemsProcessed(state.iterations() * demos.NumPoints());
 }
 
-void BM_VelocityLossGradient_Mlp(benchmark::State& state) { RunVelocityGradient(state, true); }
+void BM_VelocityLossGradient_Mlp(benchmark::State& state) {
+  RunVelocityGradient(state, true, static_cast<int>(state.range(0)));
+}
 BENCHMARK(BM_VelocityLossGradient_Mlp)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 
+void BM_VelocityLossGradient_MlpBlockSize(benchmark::State& state) {
+  RunVelocityGradient(state, true, 1, static_cast<int>(state.range(0)));
+}
+BENCHMARK(BM_VelocityLossGradient_MlpBlockSize)
+    ->Arg(16)
+    ->Arg(32)
+    ->Arg(64)
+    ->Arg(128)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
+void BM_VelocityLossGradient_MlpPerPoint(benchmark::State& state) {
+  RunVelocityGradient(state, true, static_cast<int>(state.range(0)), 0);
+}
+BENCHMARK(BM_VelocityLossGradient_MlpPerPoint)
+    ->Arg(1)
+    ->Arg(2)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
 void BM_VelocityLossGradient_MlpForwardSensitivities(benchmark::State& state) {
-  RunVelocityGradient(state, false);
+  RunVelocityGradient(state, false, static_cast<int>(state.range(0)));
 }
 BENCHMARK(BM_VelocityLossGradient_MlpForwardSensitivities)
     ->Arg(2)
