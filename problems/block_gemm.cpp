@@ -28,49 +28,70 @@ inline __attribute__((always_inline)) void Store(double* p, const Lanes& x) {
   std::memcpy(p, &x, sizeof x);
 }
 
-// One 8 x NR tile of C over the whole k: the NR accumulators stay in
-// registers, A's column is loaded once per kk for all NR columns.
-template <int NR>
+// One (8 MV) x NR tile of C over the whole k: the MV NR accumulators stay
+// in registers, and each kk loads MV vectors of A and NR scalars of B.
+template <int MV, int NR>
 inline __attribute__((always_inline)) void Tile(int k, const double* a, int lda, const double* b,
                                                 int b_row, int b_col, double* c, int ldc,
                                                 bool accumulate) {
-  Lanes acc[NR];
+  Lanes acc[MV][NR];
   for (int j = 0; j < NR; ++j) {
-    if (accumulate) {
-      acc[j] = Load(c + static_cast<long>(j) * ldc);
-    } else {
-      acc[j] = Lanes{};
+    for (int v = 0; v < MV; ++v) {
+      double* cv = c + static_cast<long>(j) * ldc + kBlockGemmRows * v;
+      acc[v][j] = accumulate ? Load(cv) : Lanes{};
     }
   }
   for (int kk = 0; kk < k; ++kk) {
-    const Lanes column = Load(a + static_cast<long>(kk) * lda);
+    Lanes column[MV];
+    for (int v = 0; v < MV; ++v) column[v] = Load(a + static_cast<long>(kk) * lda + kBlockGemmRows * v);
     const double* row = b + static_cast<long>(kk) * b_row;
-    for (int j = 0; j < NR; ++j) acc[j] += column * row[static_cast<long>(j) * b_col];
+    for (int j = 0; j < NR; ++j) {
+      const double scalar = row[static_cast<long>(j) * b_col];
+      for (int v = 0; v < MV; ++v) acc[v][j] += column[v] * scalar;
+    }
   }
-  for (int j = 0; j < NR; ++j) Store(c + static_cast<long>(j) * ldc, acc[j]);
+  for (int j = 0; j < NR; ++j) {
+    for (int v = 0; v < MV; ++v) {
+      Store(c + static_cast<long>(j) * ldc + kBlockGemmRows * v, acc[v][j]);
+    }
+  }
 }
 
-// NR columns per tile, chosen per instruction set so that the accumulators
-// fill about half of the register file: the tile order does not change any
-// element's summation order.
-template <int NR>
+// The rows of one column panel: MV vectors at a time, then one by one.
+template <int MV, int NR>
+inline __attribute__((always_inline)) void Panel(int m, int k, const double* a, int lda,
+                                                 const double* b, int b_row, int b_col, double* c,
+                                                 int ldc, bool accumulate) {
+  int i = 0;
+  for (; i + MV * kBlockGemmRows <= m; i += MV * kBlockGemmRows) {
+    Tile<MV, NR>(k, a + i, lda, b, b_row, b_col, c + i, ldc, accumulate);
+  }
+  for (; i < m; i += kBlockGemmRows) Tile<1, NR>(k, a + i, lda, b, b_row, b_col, c + i, ldc, accumulate);
+}
+
+// NR columns per tile (MV row vectors), chosen per instruction set so that
+// the accumulators fill about half of the register file; the columns left
+// over run one at a time with MV_TAIL row vectors, so that a thin C (a
+// layer of width d) still has independent accumulators. The tiling never
+// changes an element's summation order.
+template <int MV, int NR, int MV_TAIL>
 inline __attribute__((always_inline)) void Gemm(int m, int n, int k, const double* a, int lda,
                                                 const double* b, int b_row, int b_col, double* c,
                                                 int ldc, bool accumulate) {
   int j = 0;
   for (; j + NR <= n; j += NR) {
-    for (int i = 0; i < m; i += kBlockGemmRows) {
-      Tile<NR>(k, a + i, lda, b + static_cast<long>(j) * b_col, b_row, b_col,
-               c + i + static_cast<long>(j) * ldc, ldc, accumulate);
-    }
+    Panel<MV, NR>(m, k, a, lda, b + static_cast<long>(j) * b_col, b_row, b_col,
+                  c + static_cast<long>(j) * ldc, ldc, accumulate);
   }
   for (; j < n; ++j) {
-    for (int i = 0; i < m; i += kBlockGemmRows) {
-      Tile<1>(k, a + i, lda, b + static_cast<long>(j) * b_col, b_row, b_col,
-              c + i + static_cast<long>(j) * ldc, ldc, accumulate);
-    }
+    Panel<MV_TAIL, 1>(m, k, a, lda, b + static_cast<long>(j) * b_col, b_row, b_col,
+                      c + static_cast<long>(j) * ldc, ldc, accumulate);
   }
 }
+
+#ifndef GEMM_AVX512_TILE
+#define GEMM_AVX512_TILE 2, 6, 4
+#endif
 
 #if defined(DIFFEOFLOW_FMA)
 #define DIFFEOFLOW_GEMM_AVX512 __attribute__((target("arch=x86-64-v4")))
@@ -83,18 +104,18 @@ inline __attribute__((always_inline)) void Gemm(int m, int n, int k, const doubl
 DIFFEOFLOW_GEMM_AVX512 void GemmAvx512(int m, int n, int k, const double* a, int lda,
                                        const double* b, int b_row, int b_col, double* c, int ldc,
                                        bool accumulate) {
-  Gemm<8>(m, n, k, a, lda, b, b_row, b_col, c, ldc, accumulate);
+  Gemm<GEMM_AVX512_TILE>(m, n, k, a, lda, b, b_row, b_col, c, ldc, accumulate);
 }
 
 DIFFEOFLOW_GEMM_AVX2 void GemmAvx2(int m, int n, int k, const double* a, int lda,
                                    const double* b, int b_row, int b_col, double* c, int ldc,
                                    bool accumulate) {
-  Gemm<4>(m, n, k, a, lda, b, b_row, b_col, c, ldc, accumulate);
+  Gemm<1, 4, 4>(m, n, k, a, lda, b, b_row, b_col, c, ldc, accumulate);
 }
 
 void GemmBaseline(int m, int n, int k, const double* a, int lda, const double* b, int b_row,
                   int b_col, double* c, int ldc, bool accumulate) {
-  Gemm<2>(m, n, k, a, lda, b, b_row, b_col, c, ldc, accumulate);
+  Gemm<1, 2, 2>(m, n, k, a, lda, b, b_row, b_col, c, ldc, accumulate);
 }
 
 using GemmKernel = void (*)(int, int, int, const double*, int, const double*, int, int, double*,

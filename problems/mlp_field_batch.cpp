@@ -1,4 +1,8 @@
 // MlpField's batched tape (see mlp_field.hpp, "Batched tape").
+// First: the SIMD clones of the elementwise kernels and whether they fuse
+// multiply-adds (integrators/simd_clones.hpp).
+#include "integrators/simd_clones.hpp"
+
 #include <algorithm>
 #include <stdexcept>
 #include <string>
@@ -11,23 +15,85 @@
 namespace diffeoflow {
 namespace {
 
-// Column-major storage with its row count padded for BlockGemm; the padding
-// rows stay zero, so that they never feed a NaN or stale value into a product.
+// Column-major storage with its row count padded for BlockGemm (unless it
+// only ever serves as B, which needs no padding); the padding rows stay
+// zero, so that they never feed a NaN or stale value into a product.
 struct Padded {
   Padded() = default;
-  Padded(int rows, int cols) : rows(rows), ld(PadRows(rows)), data(static_cast<size_t>(ld) * cols, 0.0) {}
+  Padded(int rows, int cols, bool pad = true)
+      : rows(rows), ld(pad ? PadRows(rows) : rows), data(static_cast<size_t>(ld) * cols, 0.0) {}
   double* col(int c) { return data.data() + static_cast<size_t>(ld) * c; }
   const double* col(int c) const { return data.data() + static_cast<size_t>(ld) * c; }
   int rows = 0, ld = 0;
   std::vector<double> data;
 };
 
-// Layer l's forward intermediates for n states: A (n_l x (1 + d) n), the
-// pre-activations Zc and elu', elu'' (n_l x n) of a hidden layer.
+// One slot of the tape: the block's input [s | I] and the pre-activations
+// [z_l | Z_l] of the hidden layers. Everything else the reverse sweep needs
+// (a_l, T_l, elu', elu'') is elementwise in these and is recomputed by the
+// same EluForward, bit for bit: a smaller record stays in cache for the
+// reverse sweep, which costs less than the elementwise pass.
 struct BatchRecord {
   int n = 0;  // states recorded; 0: never written
-  std::vector<Padded> A, Zc, elu1, elu2;
+  Padded A0;
+  std::vector<Padded> Zc;  // index l = 1..L-1 (0 and L empty)
 };
+
+// elu over a hidden layer's block: A's value columns elu(z), its tangent
+// columns elu'(z) Z, and elu', elu'' kept for the reverse sweep. Z, A hold
+// w = 1 + d columns of ld rows per state, e1, e2 one. The exponential runs
+// on min(z, 0) for every entry, so that the loop has no branch and
+// vectorises; a positive z selects the linear branch afterwards.
+DIFFEOFLOW_SIMD_CLONES
+void EluForward(int ld, int n, int w, const double* __restrict Z, double* __restrict A,
+                double* __restrict e1, double* __restrict e2) {
+  for (int p = 0; p < n; ++p) {
+    const double* z = Z + static_cast<long>(ld) * w * p;
+    double* a = A + static_cast<long>(ld) * w * p;
+    double* e1p = e1 + static_cast<long>(ld) * p;
+    double* e2p = e2 + static_cast<long>(ld) * p;
+    for (int j = 0; j < ld; ++j) {
+      const double zj = z[j];
+      const double e = fast_exp_detail::ExpKernel(std::min(zj, 0.0));  // NaN stays NaN
+      const bool positive = zj > 0.0;
+      a[j] = positive ? zj : e - 1.0;
+      e1p[j] = positive ? 1.0 : e;
+      e2p[j] = positive ? 0.0 : e;
+    }
+    for (int c = 1; c < w; ++c) {
+      const double* zc = z + static_cast<long>(ld) * c;
+      double* ac = a + static_cast<long>(ld) * c;
+      for (int j = 0; j < ld; ++j) ac[j] = e1p[j] * zc[j];
+    }
+  }
+}
+
+// The adjoint of EluForward: Zbar = elu' Tbar on the tangent columns,
+// zbar = elu' abar + elu'' sum_c Tbar_c o Z_c (c = 1..d in the per-state
+// order) on the value column.
+DIFFEOFLOW_SIMD_CLONES
+void EluReverse(int ld, int n, int w, const double* __restrict A_bar, const double* __restrict Z,
+                const double* __restrict e1, const double* __restrict e2,
+                double* __restrict Z_bar) {
+  for (int p = 0; p < n; ++p) {
+    const long offset = static_cast<long>(ld) * w * p;
+    const double* e1p = e1 + static_cast<long>(ld) * p;
+    const double* e2p = e2 + static_cast<long>(ld) * p;
+    double* zb0 = Z_bar + offset;
+    const double* ab0 = A_bar + offset;
+    for (int j = 0; j < ld; ++j) zb0[j] = 0.0;
+    for (int c = 1; c < w; ++c) {
+      const double* ab = ab0 + static_cast<long>(ld) * c;
+      const double* zc = Z + offset + static_cast<long>(ld) * c;
+      double* zb = zb0 + static_cast<long>(ld) * c;
+      for (int j = 0; j < ld; ++j) {
+        zb0[j] += ab[j] * zc[j];
+        zb[j] = e1p[j] * ab[j];
+      }
+    }
+    for (int j = 0; j < ld; ++j) zb0[j] = e1p[j] * ab0[j] + e2p[j] * zb0[j];
+  }
+}
 
 }  // namespace
 
@@ -40,15 +106,17 @@ class MlpField::MlpBatchWorkspace final : public VectorField::Workspace {
     const int cols = (1 + d) * max_points;
     tape.resize(num_slots);
     for (BatchRecord& r : tape) {
+      r.A0 = Padded(d, cols, false);
       for (int l = 0; l <= L; ++l) {
-        r.A.emplace_back(layers[l], cols);
         const bool hidden = l > 0 && l < L;
         r.Zc.emplace_back(hidden ? layers[l] : 0, hidden ? cols : 0);
-        r.elu1.emplace_back(hidden ? layers[l] : 0, hidden ? max_points : 0);
-        r.elu2.emplace_back(hidden ? layers[l] : 0, hidden ? max_points : 0);
       }
     }
     for (int l = 0; l <= L; ++l) {
+      const bool hidden = l > 0 && l < L;
+      A.emplace_back(l > 0 ? layers[l] : 0, l > 0 ? cols : 0);
+      elu1.emplace_back(hidden ? layers[l] : 0, hidden ? max_points : 0);
+      elu2.emplace_back(hidden ? layers[l] : 0, hidden ? max_points : 0);
       A_bar.emplace_back(layers[l], cols);
       Z_bar.emplace_back(layers[l], cols);
       if (l > 0) {
@@ -57,17 +125,17 @@ class MlpField::MlpBatchWorkspace final : public VectorField::Workspace {
         W_bar.emplace_back(layers[l], layers[l - 1]);
       }
     }
-    exp_buffer.resize(static_cast<size_t>(PadRows(*std::max_element(layers.begin(), layers.end()))) *
-                      max_points);
     s_bar = Padded(d, max_points);
   }
   int max_points;
   std::vector<BatchRecord> tape;
+  // One block's [a_l | T_l] (l >= 1; A[L] is [V | DV]), elu' and elu'' per
+  // layer, for the call at hand only.
+  std::vector<Padded> A, elu1, elu2;
   // Reverse-sweep scratch per layer; W_l and W_l^T padded (index l - 1),
   // copied from theta at each call, which costs O(P) against the O(n P)
   // products.
   std::vector<Padded> A_bar, Z_bar, W, W_T, W_bar;
-  std::vector<double> exp_buffer;
   Padded s_bar;
 };
 
@@ -97,7 +165,7 @@ void MlpField::EvaluateBatchForTape(int n, const double* s, double* v, double* D
   BatchRecord& r = ws.tape[slot];
   r.n = n;
   // a_0 = s, T_0 = I.
-  Padded& A0 = r.A[0];
+  Padded& A0 = r.A0;
   for (int p = 0; p < n; ++p) {
     for (int c = 0; c < w; ++c) {
       double* column = A0.col(w * p + c);
@@ -111,8 +179,8 @@ void MlpField::EvaluateBatchForTape(int n, const double* s, double* v, double* D
     Padded& Wp = ws.W[l - 1];
     for (int k = 0; k < rows_prev; ++k) std::copy(W + rows * k, W + rows * (k + 1), Wp.col(k));
     const bool hidden = l < L;
-    Padded& Z = hidden ? r.Zc[l] : r.A[l];
-    const Padded& A_prev = r.A[l - 1];
+    Padded& Z = hidden ? r.Zc[l] : ws.A[L];
+    const Padded& A_prev = l > 1 ? ws.A[l - 1] : r.A0;
     BlockGemm(Wp.ld, cols, rows_prev, Wp.data.data(), Wp.ld, A_prev.data.data(), 1, A_prev.ld,
               Z.data.data(), Z.ld, false);
     for (int p = 0; p < n; ++p) {
@@ -120,36 +188,10 @@ void MlpField::EvaluateBatchForTape(int n, const double* s, double* v, double* D
       for (int j = 0; j < rows; ++j) z[j] += bias[j];
     }
     if (!hidden) break;
-    // elu(z) = exp(min(z, 0)) - 1 for z <= 0: one vectorised exp over the
-    // block (the exp of a positive z is never used).
-    const int ld = Z.ld;
-    double* e = ws.exp_buffer.data();
-    for (int p = 0; p < n; ++p) {
-      const double* z = Z.col(w * p);
-      for (int j = 0; j < ld; ++j) e[ld * p + j] = std::min(z[j], 0.0);
-    }
-    FastExp(e, e, ld * n);
-    Padded& A = r.A[l];
-    for (int p = 0; p < n; ++p) {
-      double* e1 = r.elu1[l].col(p);
-      double* e2 = r.elu2[l].col(p);
-      const double* ep = e + ld * p;
-      const double* z = Z.col(w * p);
-      double* a = A.col(w * p);
-      for (int j = 0; j < ld; ++j) {
-        const bool positive = z[j] > 0.0;
-        a[j] = positive ? z[j] : ep[j] - 1.0;
-        e1[j] = positive ? 1.0 : ep[j];
-        e2[j] = positive ? 0.0 : ep[j];
-      }
-      for (int c = 1; c < w; ++c) {
-        const double* zc = Z.col(w * p + c);
-        double* ac = A.col(w * p + c);
-        for (int j = 0; j < ld; ++j) ac[j] = e1[j] * zc[j];
-      }
-    }
+    EluForward(Z.ld, n, w, Z.data.data(), ws.A[l].data.data(), ws.elu1[l].data.data(),
+               ws.elu2[l].data.data());
   }
-  const Padded& AL = r.A[L];
+  const Padded& AL = ws.A[L];
   for (int p = 0; p < n; ++p) {
     for (int a = 0; a < d; ++a) v[d * p + a] = AL.col(w * p)[a];
     for (int b = 0; b < d; ++b)
@@ -171,6 +213,11 @@ void MlpField::AccumulateAdjointBatchFromTape(int n, const double* v_bar, const 
   const int w = 1 + d;
   const int cols = w * n;
   const BatchRecord& r = ws.tape[slot];
+  // Layer L - 1's a, T, elu', elu'' for the first step down.
+  if (L > 1) {
+    EluForward(r.Zc[L - 1].ld, n, w, r.Zc[L - 1].data.data(), ws.A[L - 1].data.data(),
+               ws.elu1[L - 1].data.data(), ws.elu2[L - 1].data.data());
+  }
   Padded& AL_bar = ws.A_bar[L];
   for (int p = 0; p < n; ++p) {
     for (int a = 0; a < d; ++a) AL_bar.col(w * p)[a] = v_bar ? v_bar[d * p + a] : 0.0;
@@ -185,30 +232,17 @@ void MlpField::AccumulateAdjointBatchFromTape(int n, const double* v_bar, const 
     const Padded* Z_bar = &A_bar;
     if (l < L) {
       Padded& Zb = ws.Z_bar[l];
-      const Padded& Zc = r.Zc[l];
-      const int ld = Zb.ld;
-      for (int p = 0; p < n; ++p) {
-        const double* e1 = r.elu1[l].col(p);
-        const double* e2 = r.elu2[l].col(p);
-        double* zb0 = Zb.col(w * p);
-        const double* ab0 = A_bar.col(w * p);
-        for (int j = 0; j < ld; ++j) zb0[j] = 0.0;
-        // Curvature sum over c = 1..d in the per-state order.
-        for (int c = 1; c < w; ++c) {
-          const double* ab = A_bar.col(w * p + c);
-          const double* zc = Zc.col(w * p + c);
-          double* zb = Zb.col(w * p + c);
-          for (int j = 0; j < ld; ++j) {
-            zb0[j] += ab[j] * zc[j];
-            zb[j] = e1[j] * ab[j];
-          }
-        }
-        for (int j = 0; j < ld; ++j) zb0[j] = e1[j] * ab0[j] + e2[j] * zb0[j];
+      EluReverse(Zb.ld, n, w, A_bar.data.data(), r.Zc[l].data.data(), ws.elu1[l].data.data(),
+                 ws.elu2[l].data.data(), Zb.data.data());
+      // Layer l - 1's values for this step's Wbar_l and the next step's elu.
+      if (l > 1) {
+        EluForward(r.Zc[l - 1].ld, n, w, r.Zc[l - 1].data.data(), ws.A[l - 1].data.data(),
+                   ws.elu1[l - 1].data.data(), ws.elu2[l - 1].data.data());
       }
       Z_bar = &Zb;
     }
     // Wbar_l += [zbar | Zbar] [a_{l-1} | T_{l-1}]^T over the block's columns.
-    const Padded& A_prev = r.A[l - 1];
+    const Padded& A_prev = l > 1 ? ws.A[l - 1] : r.A0;
     Padded& Wb = ws.W_bar[l - 1];
     BlockGemm(Wb.ld, rows_prev, cols, Z_bar->data.data(), Z_bar->ld, A_prev.data.data(),
               A_prev.ld, 1, Wb.data.data(), Wb.ld, false);
