@@ -1,6 +1,7 @@
 #include "problems/mlp_field.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <random>
 #include <stdexcept>
@@ -55,8 +56,13 @@ class MlpField::MlpWorkspace final : public VectorField::Workspace {
   Eigen::VectorXd grad;
 };
 
+std::uint64_t MlpField::NewParameterId() {
+  static std::atomic<std::uint64_t> next{1};
+  return next.fetch_add(1, std::memory_order_relaxed);
+}
+
 MlpField::MlpField(std::vector<int> layers, std::uint64_t seed)
-    : layers_(std::move(layers)), seed_(seed) {
+    : layers_(std::move(layers)), seed_(seed), parameter_id_(NewParameterId()) {
   if (layers_.size() < 2 || layers_.size() > static_cast<size_t>(kMaxHiddenLayers) + 2) {
     throw InputError("MLP layer sizes: expected [d, hidden..., d] with at most " +
                      std::to_string(kMaxHiddenLayers) + " hidden layers, got " +
@@ -109,6 +115,7 @@ void MlpField::SetParameters(const Eigen::Ref<const Eigen::VectorXd>& theta) {
                                 std::to_string(theta.size()));
   }
   theta_ = theta;
+  parameter_id_ = NewParameterId();
 }
 
 std::unique_ptr<VectorField> MlpField::Clone() const { return std::make_unique<MlpField>(*this); }

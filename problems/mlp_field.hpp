@@ -122,6 +122,13 @@ class MlpField final : public VectorField, public BatchedTapeField {
   std::vector<int> offsets_;
   std::uint64_t seed_;
   Eigen::VectorXd theta_;
+  // Names the current theta_ (new at construction and at every
+  // SetParameters, unique in the process, kept by copies along with theta_),
+  // so that a batch workspace can keep its padded copies of W_l and W_l^T
+  // until the parameters change.
+  std::uint64_t parameter_id_ = 0;
+  static std::uint64_t NewParameterId();
+  void PrepareBatchWeights(MlpBatchWorkspace& ws) const;
 };
 
 }  // namespace diffeoflow

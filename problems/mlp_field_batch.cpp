@@ -4,6 +4,7 @@
 #include "integrators/simd_clones.hpp"
 
 #include <algorithm>
+#include <cstdint>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -28,33 +29,46 @@ struct Padded {
   std::vector<double> data;
 };
 
-// One slot of the tape: the block's input [s | I] and the pre-activations
-// [z_l | Z_l] of the hidden layers. Everything else the reverse sweep needs
-// (a_l, T_l, elu', elu'') is elementwise in these and is recomputed by the
-// same EluForward, bit for bit: a smaller record stays in cache for the
-// reverse sweep, which costs less than the elementwise pass.
+// One slot of the tape: the block's input [s | I], the pre-activations
+// [z_l | Z_l] of the hidden layers and their exp(min(z_l, 0)). Everything
+// else the reverse sweep needs (a_l, T_l, elu', elu'') is elementwise in
+// these and is recomputed by the same EluForward, bit for bit: a smaller
+// record stays in cache for the reverse sweep, which costs more than the
+// elementwise pass (the exponential, the costly part, is kept).
 struct BatchRecord {
   int n = 0;  // states recorded; 0: never written
   Padded A0;
-  std::vector<Padded> Zc;  // index l = 1..L-1 (0 and L empty)
+  std::vector<Padded> Zc, E;  // index l = 1..L-1 (0 and L empty)
 };
 
-// elu over a hidden layer's block: A's value columns elu(z), its tangent
-// columns elu'(z) Z, and elu', elu'' kept for the reverse sweep. Z, A hold
-// w = 1 + d columns of ld rows per state, e1, e2 one. The exponential runs
-// on min(z, 0) for every entry, so that the loop has no branch and
-// vectorises; a positive z selects the linear branch afterwards.
+// exp(min(z, 0)) of a hidden layer's value columns (Z: w = 1 + d columns
+// of ld rows per state; E: one column per state). Every entry goes through
+// the exponential, so that the loop has no branch and vectorises; a
+// positive z selects the linear branch in EluForward. std::min keeps a NaN.
 DIFFEOFLOW_SIMD_CLONES
-void EluForward(int ld, int n, int w, const double* __restrict Z, double* __restrict A,
-                double* __restrict e1, double* __restrict e2) {
+void EluExp(int ld, int n, int w, const double* __restrict Z, double* __restrict E) {
   for (int p = 0; p < n; ++p) {
     const double* z = Z + static_cast<long>(ld) * w * p;
+    double* e = E + static_cast<long>(ld) * p;
+    for (int j = 0; j < ld; ++j) e[j] = fast_exp_detail::ExpKernel(std::min(z[j], 0.0));
+  }
+}
+
+// elu over a hidden layer's block from Z and EluExp's E: A's value columns
+// elu(z), its tangent columns elu'(z) Z, and elu', elu'' for the reverse
+// sweep.
+DIFFEOFLOW_SIMD_CLONES
+void EluForward(int ld, int n, int w, const double* __restrict Z, const double* __restrict E,
+                double* __restrict A, double* __restrict e1, double* __restrict e2) {
+  for (int p = 0; p < n; ++p) {
+    const double* z = Z + static_cast<long>(ld) * w * p;
+    const double* ep = E + static_cast<long>(ld) * p;
     double* a = A + static_cast<long>(ld) * w * p;
     double* e1p = e1 + static_cast<long>(ld) * p;
     double* e2p = e2 + static_cast<long>(ld) * p;
     for (int j = 0; j < ld; ++j) {
       const double zj = z[j];
-      const double e = fast_exp_detail::ExpKernel(std::min(zj, 0.0));  // NaN stays NaN
+      const double e = ep[j];
       const bool positive = zj > 0.0;
       a[j] = positive ? zj : e - 1.0;
       e1p[j] = positive ? 1.0 : e;
@@ -110,6 +124,7 @@ class MlpField::MlpBatchWorkspace final : public VectorField::Workspace {
       for (int l = 0; l <= L; ++l) {
         const bool hidden = l > 0 && l < L;
         r.Zc.emplace_back(hidden ? layers[l] : 0, hidden ? cols : 0);
+        r.E.emplace_back(hidden ? layers[l] : 0, hidden ? max_points : 0);
       }
     }
     for (int l = 0; l <= L; ++l) {
@@ -133,11 +148,26 @@ class MlpField::MlpBatchWorkspace final : public VectorField::Workspace {
   // layer, for the call at hand only.
   std::vector<Padded> A, elu1, elu2;
   // Reverse-sweep scratch per layer; W_l and W_l^T padded (index l - 1),
-  // copied from theta at each call, which costs O(P) against the O(n P)
-  // products.
+  // copied from theta when the parameters changed (PrepareBatchWeights).
   std::vector<Padded> A_bar, Z_bar, W, W_T, W_bar;
   Padded s_bar;
+  std::uint64_t weights_id = 0;  // the MlpField parameter id W, W_T hold (0: none)
 };
+
+void MlpField::PrepareBatchWeights(MlpBatchWorkspace& ws) const {
+  if (ws.weights_id == parameter_id_) return;
+  for (int l = 1; l <= NumLayers(); ++l) {
+    const int rows = layers_[l], rows_prev = layers_[l - 1];
+    const double* W = theta_.data() + offsets_[l - 1];
+    Padded& Wp = ws.W[l - 1];
+    Padded& WT = ws.W_T[l - 1];
+    for (int k = 0; k < rows_prev; ++k) {
+      std::copy(W + rows * k, W + rows * (k + 1), Wp.col(k));
+      for (int j = 0; j < rows; ++j) WT.col(j)[k] = W[j + rows * k];
+    }
+  }
+  ws.weights_id = parameter_id_;
+}
 
 std::unique_ptr<VectorField::Workspace> MlpField::NewBatchTapeWorkspace(int max_points,
                                                                         int num_slots) const {
@@ -162,6 +192,7 @@ void MlpField::EvaluateBatchForTape(int n, const double* s, double* v, double* D
   const int L = NumLayers();
   const int w = 1 + d;  // columns per state
   const int cols = w * n;
+  PrepareBatchWeights(ws);
   BatchRecord& r = ws.tape[slot];
   r.n = n;
   // a_0 = s, T_0 = I.
@@ -174,10 +205,8 @@ void MlpField::EvaluateBatchForTape(int n, const double* s, double* v, double* D
   }
   for (int l = 1; l <= L; ++l) {
     const int rows = layers_[l], rows_prev = layers_[l - 1];
-    const double* W = theta_.data() + offsets_[l - 1];
-    const double* bias = W + rows * rows_prev;
-    Padded& Wp = ws.W[l - 1];
-    for (int k = 0; k < rows_prev; ++k) std::copy(W + rows * k, W + rows * (k + 1), Wp.col(k));
+    const double* bias = theta_.data() + offsets_[l - 1] + rows * rows_prev;
+    const Padded& Wp = ws.W[l - 1];
     const bool hidden = l < L;
     Padded& Z = hidden ? r.Zc[l] : ws.A[L];
     const Padded& A_prev = l > 1 ? ws.A[l - 1] : r.A0;
@@ -188,8 +217,9 @@ void MlpField::EvaluateBatchForTape(int n, const double* s, double* v, double* D
       for (int j = 0; j < rows; ++j) z[j] += bias[j];
     }
     if (!hidden) break;
-    EluForward(Z.ld, n, w, Z.data.data(), ws.A[l].data.data(), ws.elu1[l].data.data(),
-               ws.elu2[l].data.data());
+    EluExp(Z.ld, n, w, Z.data.data(), r.E[l].data.data());
+    EluForward(Z.ld, n, w, Z.data.data(), r.E[l].data.data(), ws.A[l].data.data(),
+               ws.elu1[l].data.data(), ws.elu2[l].data.data());
   }
   const Padded& AL = ws.A[L];
   for (int p = 0; p < n; ++p) {
@@ -212,11 +242,12 @@ void MlpField::AccumulateAdjointBatchFromTape(int n, const double* v_bar, const 
   const int L = NumLayers();
   const int w = 1 + d;
   const int cols = w * n;
+  PrepareBatchWeights(ws);
   const BatchRecord& r = ws.tape[slot];
   // Layer L - 1's a, T, elu', elu'' for the first step down.
   if (L > 1) {
-    EluForward(r.Zc[L - 1].ld, n, w, r.Zc[L - 1].data.data(), ws.A[L - 1].data.data(),
-               ws.elu1[L - 1].data.data(), ws.elu2[L - 1].data.data());
+    EluForward(r.Zc[L - 1].ld, n, w, r.Zc[L - 1].data.data(), r.E[L - 1].data.data(),
+               ws.A[L - 1].data.data(), ws.elu1[L - 1].data.data(), ws.elu2[L - 1].data.data());
   }
   Padded& AL_bar = ws.A_bar[L];
   for (int p = 0; p < n; ++p) {
@@ -236,8 +267,9 @@ void MlpField::AccumulateAdjointBatchFromTape(int n, const double* v_bar, const 
                  ws.elu2[l].data.data(), Zb.data.data());
       // Layer l - 1's values for this step's Wbar_l and the next step's elu.
       if (l > 1) {
-        EluForward(r.Zc[l - 1].ld, n, w, r.Zc[l - 1].data.data(), ws.A[l - 1].data.data(),
-                   ws.elu1[l - 1].data.data(), ws.elu2[l - 1].data.data());
+        EluForward(r.Zc[l - 1].ld, n, w, r.Zc[l - 1].data.data(), r.E[l - 1].data.data(),
+                   ws.A[l - 1].data.data(), ws.elu1[l - 1].data.data(),
+                   ws.elu2[l - 1].data.data());
       }
       Z_bar = &Zb;
     }
@@ -256,10 +288,7 @@ void MlpField::AccumulateAdjointBatchFromTape(int n, const double* v_bar, const 
       const double* zb0 = Z_bar->col(w * p);
       for (int j = 0; j < rows; ++j) b_bar[j] += zb0[j];
     }
-    const double* W = theta_.data() + offsets_[l - 1];
-    Padded& WT = ws.W_T[l - 1];
-    for (int k = 0; k < rows_prev; ++k)
-      for (int j = 0; j < rows; ++j) WT.col(j)[k] = W[j + rows * k];
+    const Padded& WT = ws.W_T[l - 1];
     if (l > 1) {
       Padded& A_bar_prev = ws.A_bar[l - 1];
       BlockGemm(WT.ld, cols, rows, WT.data.data(), WT.ld, Z_bar->data.data(), 1, Z_bar->ld,

@@ -93,6 +93,29 @@ INSTANTIATE_TEST_SUITE_P(Architectures, MlpBatchedTape,
                                            std::vector<int>{2, 7, 11, 5, 2},
                                            std::vector<int>{3, 3}));
 
+// The workspace keeps padded copies of the weights between calls: new
+// parameters, or another field with the same layers, must not find stale ones.
+TEST(MlpBatchedTape, AWorkspaceFollowsParameterChanges) {
+  MlpField field = RandomMlp({2, 9, 6, 2}, 8);
+  const MlpField other = RandomMlp({2, 9, 6, 2}, 9);
+  const int n = 6;
+  const Eigen::MatrixXd s = RandomMatrix(2, n, 1.0, 81);
+  auto reused = field.NewBatchTapeWorkspace(n, 1);
+  Eigen::MatrixXd v(2, n), DV(4, n), v_fresh(2, n), DV_fresh(4, n);
+  field.EvaluateBatchForTape(n, s.data(), v.data(), DV.data(), 0, *reused);
+  field.SetParameters(other.Parameters() * 0.5);
+  field.EvaluateBatchForTape(n, s.data(), v.data(), DV.data(), 0, *reused);
+  field.EvaluateBatchForTape(n, s.data(), v_fresh.data(), DV_fresh.data(), 0,
+                             *field.NewBatchTapeWorkspace(n, 1));
+  EXPECT_EQ(v, v_fresh);
+  EXPECT_EQ(DV, DV_fresh);
+  other.EvaluateBatchForTape(n, s.data(), v.data(), DV.data(), 0, *reused);
+  other.EvaluateBatchForTape(n, s.data(), v_fresh.data(), DV_fresh.data(), 0,
+                             *other.NewBatchTapeWorkspace(n, 1));
+  EXPECT_EQ(v, v_fresh);
+  EXPECT_EQ(DV, DV_fresh);
+}
+
 TEST(MlpBatchedTape, RejectsSlotsAndSizesOutsideTheWorkspace) {
   const MlpField field(2, 1);
   const BatchedTapeField& batched = *field.Batched();
