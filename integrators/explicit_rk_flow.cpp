@@ -774,7 +774,8 @@ bool ExplicitRkFlow::BatchedAdjoint(const VectorField& field,
     block_gradients.leftCols(wave_blocks).setZero();
     ParallelFor(wave_blocks, threads, [&](int begin, int end, int t) {
       if (!workspaces[t]) {
-        workspaces[t] = std::make_unique<BlockWorkspace>(batched, d, B,
+        // No block is longer than N (the goal's adjoint has one point).
+        workspaces[t] = std::make_unique<BlockWorkspace>(batched, d, std::min(B, N),
                                                          options_.steps * tableau_.num_stages);
       }
       BlockWorkspace& ws = *workspaces[t];
