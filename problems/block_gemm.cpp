@@ -4,6 +4,7 @@
 #include "problems/block_gemm.hpp"
 
 #include <cstring>
+#include <stdexcept>
 
 namespace diffeoflow {
 namespace {
@@ -70,7 +71,8 @@ inline __attribute__((always_inline)) void Panel(int m, int k, const double* a, 
 }
 
 // NR columns per tile (MV row vectors), chosen per instruction set so that
-// the accumulators fill about half of the register file; the columns left
+// the accumulators fill a third to a half of the register file, leaving
+// room for A's vectors; the columns left
 // over run one at a time with MV_TAIL row vectors, so that a thin C (a
 // layer of width d) still has independent accumulators. The tiling never
 // changes an element's summation order.
@@ -89,10 +91,6 @@ inline __attribute__((always_inline)) void Gemm(int m, int n, int k, const doubl
   }
 }
 
-#ifndef GEMM_AVX512_TILE
-#define GEMM_AVX512_TILE 2, 6, 4
-#endif
-
 #if defined(DIFFEOFLOW_FMA)
 #define DIFFEOFLOW_GEMM_AVX512 __attribute__((target("arch=x86-64-v4")))
 #define DIFFEOFLOW_GEMM_AVX2 __attribute__((target("arch=x86-64-v3")))
@@ -104,7 +102,7 @@ inline __attribute__((always_inline)) void Gemm(int m, int n, int k, const doubl
 DIFFEOFLOW_GEMM_AVX512 void GemmAvx512(int m, int n, int k, const double* a, int lda,
                                        const double* b, int b_row, int b_col, double* c, int ldc,
                                        bool accumulate) {
-  Gemm<GEMM_AVX512_TILE>(m, n, k, a, lda, b, b_row, b_col, c, ldc, accumulate);
+  Gemm<2, 6, 4>(m, n, k, a, lda, b, b_row, b_col, c, ldc, accumulate);
 }
 
 DIFFEOFLOW_GEMM_AVX2 void GemmAvx2(int m, int n, int k, const double* a, int lda,
@@ -121,23 +119,48 @@ void GemmBaseline(int m, int n, int k, const double* a, int lda, const double* b
 using GemmKernel = void (*)(int, int, int, const double*, int, const double*, int, int, double*,
                             int, bool);
 
-GemmKernel PickKernel() {
-  __builtin_cpu_init();
-#if defined(DIFFEOFLOW_FMA)
-  if (__builtin_cpu_supports("x86-64-v4")) return GemmAvx512;
-  if (__builtin_cpu_supports("x86-64-v3")) return GemmAvx2;
-#else
-  if (__builtin_cpu_supports("avx512f")) return GemmAvx512;
-  if (__builtin_cpu_supports("avx2")) return GemmAvx2;
-#endif
+GemmKernel Kernel(BlockGemmIsa isa) {
+  switch (isa) {
+    case BlockGemmIsa::kAvx512: return GemmAvx512;
+    case BlockGemmIsa::kAvx2: return GemmAvx2;
+    case BlockGemmIsa::kBaseline: break;
+  }
   return GemmBaseline;
 }
 
 }  // namespace
 
+bool BlockGemmIsaSupported(BlockGemmIsa isa) {
+  __builtin_cpu_init();
+  switch (isa) {
+#if defined(DIFFEOFLOW_FMA)
+    case BlockGemmIsa::kAvx512: return __builtin_cpu_supports("x86-64-v4");
+    case BlockGemmIsa::kAvx2: return __builtin_cpu_supports("x86-64-v3");
+#else
+    case BlockGemmIsa::kAvx512: return __builtin_cpu_supports("avx512f");
+    case BlockGemmIsa::kAvx2: return __builtin_cpu_supports("avx2");
+#endif
+    case BlockGemmIsa::kBaseline: break;
+  }
+  return true;
+}
+
+void BlockGemmWith(BlockGemmIsa isa, int m, int n, int k, const double* a, int lda,
+                   const double* b, int b_row, int b_col, double* c, int ldc, bool accumulate) {
+  if (!BlockGemmIsaSupported(isa)) {
+    throw std::invalid_argument("BlockGemmWith: this CPU lacks the requested instruction set");
+  }
+  Kernel(isa)(m, n, k, a, lda, b, b_row, b_col, c, ldc, accumulate);
+}
+
 void BlockGemm(int m, int n, int k, const double* a, int lda, const double* b, int b_row,
                int b_col, double* c, int ldc, bool accumulate) {
-  static const GemmKernel kernel = PickKernel();
+  static const GemmKernel kernel = [] {
+    for (BlockGemmIsa isa : {BlockGemmIsa::kAvx512, BlockGemmIsa::kAvx2}) {
+      if (BlockGemmIsaSupported(isa)) return Kernel(isa);
+    }
+    return Kernel(BlockGemmIsa::kBaseline);
+  }();
   kernel(m, n, k, a, lda, b, b_row, b_col, c, ldc, accumulate);
 }
 

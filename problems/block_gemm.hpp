@@ -24,4 +24,12 @@ constexpr int PadRows(int n) { return (n + kBlockGemmRows - 1) / kBlockGemmRows 
 void BlockGemm(int m, int n, int k, const double* a, int lda, const double* b, int b_row,
                int b_col, double* c, int ldc, bool accumulate);
 
+// The kernels BlockGemm picks from, so that a test can run each one the CPU
+// has and compare their bits.
+enum class BlockGemmIsa { kBaseline, kAvx2, kAvx512 };
+bool BlockGemmIsaSupported(BlockGemmIsa isa);
+// Throws std::invalid_argument when !BlockGemmIsaSupported(isa).
+void BlockGemmWith(BlockGemmIsa isa, int m, int n, int k, const double* a, int lda,
+                   const double* b, int b_row, int b_col, double* c, int ldc, bool accumulate);
+
 }  // namespace diffeoflow

@@ -50,14 +50,31 @@ TEST_P(BlockGemmTest, FollowsTheDocumentedSummationOrder) {
   const int b_row = g.transposed_b ? ldb : 1, b_col = g.transposed_b ? 1 : ldb;
   std::vector<double> c = Random(static_cast<size_t>(ldc) * g.n, 3);
   std::vector<double> expected = c;
-  BlockGemm(g.m, g.n, g.k, a.data(), lda, b.data(), b_row, b_col, c.data(), ldc, g.accumulate);
+  const std::vector<double> c0 = c;
   Reference(g.m, g.n, g.k, a, lda, b, b_row, b_col, expected, ldc, g.accumulate);
+  BlockGemm(g.m, g.n, g.k, a.data(), lda, b.data(), b_row, b_col, c.data(), ldc, g.accumulate);
   for (size_t i = 0; i < c.size(); ++i) {
 #if defined(DIFFEOFLOW_FMA)
     ASSERT_NEAR(c[i], expected[i], 1e-13 * g.k) << "entry " << i;
 #else
     ASSERT_EQ(c[i], expected[i]) << "entry " << i;
 #endif
+  }
+  // Every kernel this CPU can run gives the same bits as the one picked
+  // (with FMA: the kernels of one instruction set may contract differently).
+  for (const BlockGemmIsa isa : {BlockGemmIsa::kBaseline, BlockGemmIsa::kAvx2,
+                                 BlockGemmIsa::kAvx512}) {
+    if (!BlockGemmIsaSupported(isa)) continue;
+    std::vector<double> c_isa = c0;
+    BlockGemmWith(isa, g.m, g.n, g.k, a.data(), lda, b.data(), b_row, b_col, c_isa.data(), ldc,
+                  g.accumulate);
+    for (size_t i = 0; i < c.size(); ++i) {
+#if defined(DIFFEOFLOW_FMA)
+      ASSERT_NEAR(c_isa[i], expected[i], 1e-13 * g.k) << "isa " << static_cast<int>(isa);
+#else
+      ASSERT_EQ(c_isa[i], expected[i]) << "isa " << static_cast<int>(isa) << " entry " << i;
+#endif
+    }
   }
 }
 
