@@ -210,6 +210,26 @@ TEST_P(BatchedAdjointTest, EqualsThePerPointPathForEveryBlockSize) {
   EXPECT_LE(RelativeError(theta_z, theta_z_point), kPathTolerance);
 }
 
+// The same for explicit Euler (one stage per step: no stage feeds another).
+TEST(BatchedAdjointTest, EulerEqualsThePerPointPath) {
+  const MlpField field = RandomMlp({2, 9, 7, 2}, 6);
+  const Eigen::MatrixXd x = RandomMatrix(2, 40, 1.5, 61);
+  const QuadraticLoss loss(2, 40);
+  ExplicitRkFlow::Options options;
+  options.scheme = RkScheme::kEuler;
+  options.steps = 5;
+  options.horizon = 1.0;
+  options.batch_points = 0;
+  Eigen::VectorXd theta_point, theta;
+  Eigen::MatrixXd x_bar_point, x_bar;
+  ASSERT_TRUE(ExplicitRkFlow(options).FusedAdjoint(field, x, true, loss.Cotangent(), &theta_point,
+                                                   &x_bar_point));
+  options.batch_points = 7;
+  ASSERT_TRUE(ExplicitRkFlow(options).FusedAdjoint(field, x, true, loss.Cotangent(), &theta, &x_bar));
+  EXPECT_LE(RelativeError(theta, theta_point), kPathTolerance);
+  EXPECT_LE(RelativeError(x_bar, x_bar_point), kPathTolerance);
+}
+
 // The blocks are the chunks of a fixed-order sum, so the thread count cannot
 // change a bit.
 TEST_P(BatchedAdjointTest, IsBitIdenticalForAnyThreadCount) {
