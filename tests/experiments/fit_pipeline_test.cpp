@@ -96,6 +96,29 @@ TEST(FitPipelineTest, TheCertificateIsReportedAndStoredInTheModel) {
   EXPECT_FALSE(RunFit(config).certificate.has_value());
 }
 
+// The stage times add up: the warm start's is its summary's, the solver's
+// is at least the last solve's, LM's evaluation and linear solves fit
+// inside it, and the stages fit inside data-to-model.
+TEST(FitPipelineTest, StageTimesAreTheSolvesAndChecksTheFitMade) {
+  FitConfig config = SmallSyntheticConfig();
+  config.iterations = 3;
+  const FitOutcome outcome = RunFit(config);
+  const FitStageSeconds& stages = outcome.stage_seconds;
+  ASSERT_TRUE(outcome.warm_start.has_value());
+  EXPECT_EQ(stages.warm_start, outcome.warm_start->wall_time_seconds);
+  EXPECT_GE(stages.solver, outcome.summary.wall_time_seconds);
+  EXPECT_GT(stages.solver_evaluation, 0.0);
+  EXPECT_GT(stages.solver_linear, 0.0);
+  EXPECT_LE(stages.solver_evaluation + stages.solver_linear, stages.solver * 1.01 + 1e-3);
+  // Barrier refinement ran its check, which is also the certificate.
+  EXPECT_FALSE(outcome.barrier_refinement_log.is_null());
+  EXPECT_GT(stages.checks, 0.0);
+  EXPECT_EQ(stages.certificate, 0.0);
+  EXPECT_LE(stages.warm_start + stages.solver + stages.checks, outcome.total_seconds * 1.01 + 1e-3);
+  EXPECT_EQ(outcome.model.provenance.at("stage_seconds"), stages.ToJson());
+  EXPECT_EQ(outcome.model.provenance.at("stage_seconds").at("checks").get<double>(), stages.checks);
+}
+
 TEST(FitPipelineTest, StepsRuleRaisesKToTheSmallestTheBoundCertifies) {
   FitConfig config = SmallSyntheticConfig();
   config.integrator = "euler";
