@@ -4,6 +4,7 @@ project(diffeoflow VERSION 0.1.0 LANGUAGES C CXX)
 
 option(DIFFEOFLOW_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(DIFFEOFLOW_BUILD_BENCHMARKS "Build the Google Benchmark suites" ON)
+option(DIFFEOFLOW_BUILD_PYTHON "Build the Python package (pybind11, numpy)" ON)
 # libFuzzer targets for the file readers (fuzz/, scripts/fuzz.sh); clang only.
 option(DIFFEOFLOW_BUILD_FUZZERS "Build the libFuzzer targets (needs clang)" OFF)
 # Off: results are the same bits on every x86-64 CPU. On: faster kernels
@@ -46,13 +47,45 @@ add_custom_target(diffeoflow_version
 # Shared compile settings for every diffeoflow target.
 add_library(diffeoflow_options INTERFACE)
 # -Wno-restrict: g++ 12 reports a false -Wrestrict inside std::string
-# concatenation at -O2 (GCC bug 105329).
-target_compile_options(diffeoflow_options INTERFACE -Wall -Wextra -Wno-restrict)
+# concatenation at -O2 (GCC bug 105329). -Winvalid-pch: a precompiled header
+# that the flags of a target invalidate is said, not silently skipped.
+target_compile_options(diffeoflow_options INTERFACE -Wall -Wextra -Wno-restrict -Winvalid-pch)
 target_include_directories(diffeoflow_options INTERFACE ${CMAKE_SOURCE_DIR} ${DIFFEOFLOW_GENERATED_DIR})
 target_compile_definitions(diffeoflow_options INTERFACE DIFFEOFLOW_VERSION="${PROJECT_VERSION}")
 if(DIFFEOFLOW_FMA)
   target_compile_definitions(diffeoflow_options INTERFACE DIFFEOFLOW_FMA)
 endif()
+
+# Eigen, the JSON library and the standard headers take most of each
+# translation unit's compile time; they are parsed once per target instead
+# (CI builds everything from scratch on two cores).
+option(DIFFEOFLOW_PRECOMPILED_HEADERS "Precompile the common third-party headers" ON)
+set(DIFFEOFLOW_PRECOMPILED_HEADER_LIST
+  <algorithm> <cmath> <cstdint> <filesystem> <fstream> <limits> <memory> <optional>
+  <random> <sstream> <stdexcept> <string> <vector>
+  <Eigen/Core> <Eigen/Cholesky> <Eigen/Eigenvalues> <Eigen/LU> <nlohmann/json.hpp>)
+# The libraries' settings: position-independent code when the Python
+# extension module links them into a shared object, and their own
+# precompiled header.
+function(diffeoflow_library_settings target)
+  if(DIFFEOFLOW_BUILD_PYTHON)
+    set_target_properties(${target} PROPERTIES POSITION_INDEPENDENT_CODE ON)
+  endif()
+  diffeoflow_precompile_headers(${target})
+endfunction()
+
+# Gives `target` its own precompiled header, or one of `ARGV1` when named
+# (a target compiled with the same flags, position independence included).
+function(diffeoflow_precompile_headers target)
+  if(NOT DIFFEOFLOW_PRECOMPILED_HEADERS)
+    return()
+  endif()
+  if(ARGC GREATER 1)
+    target_precompile_headers(${target} REUSE_FROM ${ARGV1})
+  else()
+    target_precompile_headers(${target} PRIVATE ${DIFFEOFLOW_PRECOMPILED_HEADER_LIST})
+  endif()
+endfunction()
 
 # Dependencies point one way: experiments -> solvers -> problems -> integrators.
 add_subdirectory(integrators)
@@ -63,6 +96,11 @@ add_subdirectory(experiments)
 if(DIFFEOFLOW_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+
+# After enable_testing(): the package's pytest suite is a test too.
+if(DIFFEOFLOW_BUILD_PYTHON)
+  add_subdirectory(python)
 endif()
 
 if(DIFFEOFLOW_BUILD_FUZZERS)

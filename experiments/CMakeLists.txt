@@ -8,9 +8,11 @@ target_link_libraries(diffeoflow_experiments
 # Figures (figures.cpp) draw through cairo to SVG and PNG surfaces.
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
 target_link_libraries(diffeoflow_experiments PRIVATE PkgConfig::CAIRO)
+diffeoflow_library_settings(diffeoflow_experiments)
 
 add_executable(diffeoflow main.cpp)
 target_link_libraries(diffeoflow PRIVATE diffeoflow::experiments)
+install(TARGETS diffeoflow RUNTIME DESTINATION bin)
 # provenance.cpp and main.cpp include the generated version header.
 add_dependencies(diffeoflow_experiments diffeoflow_version)
 add_dependencies(diffeoflow diffeoflow_version)

@@ -28,7 +28,10 @@ std::string Lengths(const ShapeInfo& info) {
     return std::to_string(info.num_demos) + " x " + std::to_string(info.demo_lengths.front());
   }
   std::string out;
-  for (int n : info.demo_lengths) out += (out.empty() ? "" : " ") + std::to_string(n);
+  for (int n : info.demo_lengths) {
+    if (!out.empty()) out += ' ';
+    out += std::to_string(n);
+  }
   return out;
 }
 

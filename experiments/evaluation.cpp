@@ -72,7 +72,34 @@ double MeasureQueryMicroseconds(const Model& model, const Eigen::MatrixXd& point
   return 1e6 * elapsed / static_cast<double>(queries);
 }
 
+Reproduction Reproduce(const NaturalGradientSystem& system, const InverseMap& inverse,
+                       LearnedSystem& point_system, const Eigen::VectorXd& x0, const Eigen::VectorXd& t) {
+  Reproduction reproduction;
+  try {
+    reproduction.path = system.Rollout(x0, t, inverse);
+    reproduction.method = "closed-form";
+  } catch (const NumericalError&) {
+    // Newton on d(x) = w did not converge (typically where the map folds
+    // and d^-1 is not single-valued): follow f instead.
+    reproduction.path = IntegrateVelocity(point_system, x0, t, &reproduction.failures);
+    reproduction.method = "integrated";
+  }
+  return reproduction;
+}
+
 }  // namespace
+
+Reproduction ReproduceFrom(const Model& model, const Eigen::VectorXd& x0, const Eigen::VectorXd& t) {
+  if (x0.size() != model.goal.size()) {
+    throw InputError("the start point has " + std::to_string(x0.size()) + " coordinates; the model has d = " +
+                     std::to_string(model.goal.size()));
+  }
+  const std::unique_ptr<Flow> flow = MakeFlow(model.flow, 1);
+  const NaturalGradientSystem system(*model.field, *flow, model.goal, model.latent);
+  const InverseMap inverse = [&](const Eigen::MatrixXd& z) { return flow->Inverse(*model.field, z); };
+  LearnedSystem point_system(CopyModel(model));
+  return Reproduce(system, inverse, point_system, x0, t);
+}
 
 Model CopyModel(const Model& model) { return Model::FromJson(model.ToJson(), "model"); }
 
@@ -89,18 +116,12 @@ EvaluationReport EvaluateModel(const Model& model, const DemonstrationSet& demos
   LearnedSystem point_system(CopyModel(model));
   for (size_t k = 0; k < demos.demos.size(); ++k) {
     const Demonstration& demo = demos.demos[k];
-    Eigen::MatrixXd path;
-    try {
-      path = system.Rollout(demo.x.col(0), demo.t, inverse);
-      report.rollout_methods.push_back("closed-form");
-    } catch (const NumericalError& error) {
-      // Newton on d(x) = w did not converge (typically where the map folds
-      // and d^-1 is not single-valued): follow f instead.
-      path = IntegrateVelocity(point_system, demo.x.col(0), demo.t, &report.failures);
-      report.rollout_methods.push_back("integrated");
-    }
-    report.per_demo.push_back(ComputeDemoMetrics(demo.x, path, demos.goal));
-    report.rollouts.push_back(path);
+    Reproduction reproduction = Reproduce(system, inverse, point_system, demo.x.col(0), demo.t);
+    report.per_demo.push_back(ComputeDemoMetrics(demo.x, reproduction.path, demos.goal));
+    report.rollouts.push_back(std::move(reproduction.path));
+    report.rollout_methods.push_back(reproduction.method);
+    report.failures.insert(report.failures.end(), reproduction.failures.begin(),
+                           reproduction.failures.end());
   }
   report.mean = MeanMetrics(report.per_demo);
   const Eigen::MatrixXd x = demos.StackedPositions();

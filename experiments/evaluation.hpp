@@ -38,6 +38,16 @@ struct EvaluationReport {
   std::vector<std::string> failures;
 };
 
+// The reproduction of a motion from x0 at the times t (non-decreasing,
+// >= 0): the closed-form rollout above, or where d^-1 fails the RK4
+// integration of f.
+struct Reproduction {
+  Eigen::MatrixXd path;               // d x t.size()
+  std::string method;                 // "closed-form" | "integrated"
+  std::vector<std::string> failures;  // where an integrated rollout stalled
+};
+Reproduction ReproduceFrom(const Model& model, const Eigen::VectorXd& x0, const Eigen::VectorXd& t);
+
 EvaluationReport EvaluateModel(const Model& model, const DemonstrationSet& demos, int num_threads);
 
 nlohmann::json ToJson(const EvaluationReport& report);

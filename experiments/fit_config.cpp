@@ -74,7 +74,10 @@ std::vector<int> ParseLayerList(const std::string& key, const std::string& value
 
 std::string JoinIntegers(const std::vector<int>& values) {
   std::string text;
-  for (size_t i = 0; i < values.size(); ++i) text += (i ? "," : "") + std::to_string(values[i]);
+  for (size_t i = 0; i < values.size(); ++i) {
+    if (i > 0) text += ',';
+    text += std::to_string(values[i]);
+  }
   return text;
 }
 
@@ -224,7 +227,8 @@ std::string TomlValueToText(const std::string& where, const toml::node& node) {
       if (item.is_array() || item.is_table()) {
         throw InputError(where + ": expected a flat array, got a nested one");
       }
-      text += (i ? "," : "") + TomlValueToText(where, item);
+      if (i > 0) text += ',';
+      text += TomlValueToText(where, item);
     }
     return text;
   }

@@ -29,6 +29,13 @@ double SecondsSince(std::chrono::steady_clock::time_point start) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }
 
+// Tells the observer that a stage starts; throws FitStopped when it says stop.
+void ReportStage(const FitObserver& observer, const char* stage) {
+  if (observer && !observer(FitProgress{stage, SolverIterationLog{}})) {
+    throw FitStopped("the fit was stopped by the caller");
+  }
+}
+
 std::optional<std::string> DataDir(const FitConfig& config) {
   if (config.data_dir.empty()) return std::nullopt;
   return config.data_dir;
@@ -75,7 +82,9 @@ SolverSummary RidgeSolve(const FitConfig& config, const DemonstrationSet& demos,
 // Runs the configured solver from the model's current parameters (the ridge
 // closed form ignores them).
 SolverSummary SolveFromCurrent(const FitConfig& config, const DemonstrationSet& demos,
-                               const Eigen::MatrixXd& extra_barrier_points, Model* model) {
+                               const Eigen::MatrixXd& extra_barrier_points, Model* model,
+                               const FitObserver& observer) {
+  ReportStage(observer, "solver");
   if (config.solver == "ridge") {
     return RidgeSolve(config, demos, AsLinear(model->field.get()), &model->latent);
   }
@@ -92,6 +101,15 @@ SolverSummary SolveFromCurrent(const FitConfig& config, const DemonstrationSet& 
   options.adam.batch_blocks = config.batch_blocks;
   options.adam.seed = config.seed;
   options.adam.log_every = std::max(1, config.epochs / 100);
+  bool stopped = false;
+  if (observer) {
+    const IterationObserver on_iteration = [&](const SolverIterationLog& entry) {
+      stopped = !observer(FitProgress{"solver", entry});
+      return !stopped;
+    };
+    options.levenberg_marquardt.on_iteration = on_iteration;
+    options.adam.on_iteration = on_iteration;
+  }
   // LM evaluates residual blocks on its own threads; Adam sums the
   // gradient block after block, so there the flow threads over points.
   const int flow_threads = options.type == SolverType::kAdam ? config.threads : 1;
@@ -108,6 +126,7 @@ SolverSummary SolveFromCurrent(const FitConfig& config, const DemonstrationSet& 
                                         problem_options);
   Eigen::VectorXd theta = problem.InitialParameters();
   SolverSummary summary = Solve(problem, options, &theta);
+  if (stopped) throw FitStopped("the fit was stopped by the caller");
   model->field->SetParameters(theta.head(problem.NumFieldParameters()));
   model->latent.SetParameters(theta.tail(model->latent.NumParameters()));
   return summary;
@@ -117,7 +136,8 @@ SolverSummary SolveFromCurrent(const FitConfig& config, const DemonstrationSet& 
 // bound certifies the fitted field, and the field is refitted from where it
 // is, since the fit depends on K; a refit changes the field and so the
 // bound, hence the loop. K never decreases, so the rule cannot cycle.
-void ApplyStepsRule(const FitConfig& config, const DemonstrationSet& demos, FitOutcome* outcome) {
+void ApplyStepsRule(const FitConfig& config, const DemonstrationSet& demos, FitOutcome* outcome,
+                    const FitObserver& observer) {
   constexpr int kMaxRefits = 3;
   Model& model = outcome->model;
   nlohmann::json log = nlohmann::json::array();
@@ -146,7 +166,7 @@ void ApplyStepsRule(const FitConfig& config, const DemonstrationSet& demos, FitO
       break;
     }
     model.flow.steps = *smallest;
-    outcome->summary = SolveFromCurrent(config, demos, outcome->barrier_points_added, &model);
+    outcome->summary = SolveFromCurrent(config, demos, outcome->barrier_points_added, &model, observer);
     outcome->stage_seconds.AddSolve(outcome->summary);
     if (!outcome->summary.IsSolutionUsable()) break;
   }
@@ -202,7 +222,8 @@ Eigen::MatrixXd ThinPoints(const Eigen::MatrixXd& points, double radius, int max
 // act. A refit can also fold the map where the barrier has no points
 // (measured on LASA CShape: min det J on the check grid from +0.005 to
 // -0.16), so a round that does not improve the check is undone.
-void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOutcome* outcome) {
+void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOutcome* outcome,
+                   const FitObserver& observer) {
   constexpr int kMaxPointsPerRound = 256;
   Model& model = outcome->model;
   const int d = demos.Dim();
@@ -214,6 +235,7 @@ void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOu
   const std::unique_ptr<Flow> flow = MakeFlow(model.flow, config.threads);
   const CertificateOptions certificate_options = FitCertificateOptions(config);
   auto check = [&] {
+    ReportStage(observer, "checks");
     const auto start = std::chrono::steady_clock::now();
     RefinementCheck result;
     FlowOutputs out;
@@ -258,7 +280,7 @@ void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOu
     const Eigen::VectorXd field_before = model.field->Parameters();
     const Eigen::VectorXd latent_before = model.latent.Parameters();
     const SolverSummary summary_before = outcome->summary;
-    outcome->summary = SolveFromCurrent(config, demos, added, &model);
+    outcome->summary = SolveFromCurrent(config, demos, added, &model, observer);
     outcome->stage_seconds.AddSolve(outcome->summary);
     entry["final_cost"] = outcome->summary.final_cost;
     entry["solver_seconds"] = outcome->summary.wall_time_seconds;
@@ -327,7 +349,8 @@ namespace {
 
 // Fits without each demonstration in turn and scores the rollout from its
 // start against it.
-nlohmann::json LeaveOneOut(const FitConfig& config, const DemonstrationSet& demos) {
+nlohmann::json LeaveOneOut(const FitConfig& config, const DemonstrationSet& demos,
+                           const FitObserver& observer) {
   if (demos.demos.size() < 2) {
     throw InputError("holdout = leave_one_out needs at least 2 demonstrations (shape '" +
                      demos.shape + "' has " + std::to_string(demos.demos.size()) + ")");
@@ -339,7 +362,8 @@ nlohmann::json LeaveOneOut(const FitConfig& config, const DemonstrationSet& demo
   for (size_t left_out = 0; left_out < demos.demos.size(); ++left_out) {
     DemonstrationSet training = demos;
     training.demos.erase(training.demos.begin() + static_cast<std::ptrdiff_t>(left_out));
-    const FitOutcome fit = RunFit(held_out_config, training);
+    ReportStage(observer, "holdout");
+    const FitOutcome fit = RunFit(held_out_config, training, observer);
     nlohmann::json entry = {{"demo", left_out},
                             {"fit_termination", ToString(fit.summary.termination_type)},
                             {"verdict", fit.certificate ? fit.certificate->verdict : "none"}};
@@ -359,12 +383,12 @@ nlohmann::json LeaveOneOut(const FitConfig& config, const DemonstrationSet& demo
 
 }  // namespace
 
-FitOutcome RunFit(const FitConfig& config) {
+FitOutcome RunFit(const FitConfig& config, const FitObserver& observer) {
   config.Validate();
-  return RunFit(config, LoadShape(config.shape, DataDir(config)));
+  return RunFit(config, LoadShape(config.shape, DataDir(config)), observer);
 }
 
-FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations) {
+FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations, const FitObserver& observer) {
   config.Validate();
   const auto start = std::chrono::steady_clock::now();
   FitOutcome outcome;
@@ -387,6 +411,7 @@ FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations) {
 
   if (config.solver != "ridge" && config.warm_start == "ridge") {
     if (LinearField* linear = AsLinear(model.field.get())) {
+      ReportStage(observer, "warm_start");
       outcome.warm_start = RidgeSolve(config, demos, linear, &model.latent);
       outcome.stage_seconds.warm_start = outcome.warm_start->wall_time_seconds;
       // LM from a failed ridge solve starts from whatever it left (zeros or
@@ -410,13 +435,13 @@ FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations) {
   const bool barrier = config.solver != "ridge" && config.collocation.HasBarrier();
   FitConfig first_fit = config;
   if (barrier && config.barrier_schedule == "on_demand") first_fit.collocation.barrier_weight = 0.0;
-  outcome.summary = SolveFromCurrent(first_fit, demos, outcome.barrier_points_added, &model);
+  outcome.summary = SolveFromCurrent(first_fit, demos, outcome.barrier_points_added, &model, observer);
   outcome.stage_seconds.AddSolve(outcome.summary);
   if (barrier && config.barrier_rounds > 0 && outcome.summary.IsSolutionUsable()) {
-    RefineBarrier(config, demos, &outcome);
+    RefineBarrier(config, demos, &outcome, observer);
   }
   if (config.steps_rule == "bound") {
-    ApplyStepsRule(config, demos, &outcome);
+    ApplyStepsRule(config, demos, &outcome, observer);
     outcome.certificate.reset();  // of the model before the rule
   }
   outcome.total_seconds = SecondsSince(start);
@@ -443,6 +468,7 @@ FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations) {
     // Barrier refinement's last check is the certificate of the final model.
     const CertificateOptions certificate_options = FitCertificateOptions(config);
     if (!outcome.certificate) {
+      ReportStage(observer, "certificate");
       const auto certificate_start = std::chrono::steady_clock::now();
       outcome.certificate = CertifyModel(model, certificate_options);
       outcome.stage_seconds.certificate = SecondsSince(certificate_start);
@@ -452,7 +478,7 @@ FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations) {
   }
   model.provenance["stage_seconds"] = outcome.stage_seconds.ToJson();
   if (config.holdout == "leave_one_out" && outcome.summary.IsSolutionUsable()) {
-    outcome.holdout = LeaveOneOut(config, demos);
+    outcome.holdout = LeaveOneOut(config, demos, observer);
     model.provenance["holdout"] = outcome.holdout;
   }
   RecordRun(&model.provenance);

@@ -28,7 +28,9 @@
 //      in FitOutcome::holdout and the provenance.
 #include <Eigen/Core>
 #include <nlohmann/json.hpp>
+#include <functional>
 #include <optional>
+#include <stdexcept>
 #include <string>
 
 #include "experiments/certificate.hpp"
@@ -80,18 +82,37 @@ struct FitOutcome {
   nlohmann::json holdout;
 };
 
+// What a running fit reports to its observer: the stage that starts
+// ("warm_start", "solver", "checks", "certificate", "holdout"), and within
+// "solver" each logged iteration of the solver (LM iterations, Adam's logged
+// epochs; the stage's own report has a default entry).
+struct FitProgress {
+  std::string stage;
+  SolverIterationLog iteration;
+};
+// Called on the fitting thread; returning false stops the fit: the running
+// solve ends at its next iteration and RunFit throws FitStopped.
+using FitObserver = std::function<bool(const FitProgress&)>;
+
+class FitStopped : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
 std::unique_ptr<VectorField> MakeField(const FitConfig& config, const DemonstrationSet& demos);
 
 // Barrier refinement (step 5) on outcome->model, fitted to demos: adds to
 // outcome->barrier_points_added, refits, fills barrier_refinement_log, and
 // leaves the final model's certificate (config.certify_resolution) in
 // outcome->certificate.
-void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOutcome* outcome);
+void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOutcome* outcome,
+                   const FitObserver& observer = {});
 
 // Throws InputError for bad configs or data. A solver that fails is not an
 // exception: its summary says so (termination type and message).
-FitOutcome RunFit(const FitConfig& config);
+FitOutcome RunFit(const FitConfig& config, const FitObserver& observer = {});
 // The same on given demonstrations (config's shape and data are not read).
-FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations);
+FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations,
+                  const FitObserver& observer = {});
 
 }  // namespace diffeoflow

@@ -657,7 +657,10 @@ std::string FormatCsv(const Table& table) {
   };
   std::string csv;
   auto line = [&](const std::vector<std::string>& cells) {
-    for (size_t i = 0; i < cells.size(); ++i) csv += (i ? "," : "") + cell(cells[i]);
+    for (size_t i = 0; i < cells.size(); ++i) {
+      if (i > 0) csv += ',';
+      csv += cell(cells[i]);
+    }
     csv += "\n";
   };
   line(table.columns);

@@ -4,3 +4,4 @@ add_library(diffeoflow::integrators ALIAS diffeoflow_integrators)
 target_link_libraries(diffeoflow_integrators
   PUBLIC diffeoflow_options Eigen3::Eigen Threads::Threads
   PRIVATE SUNDIALS::cvodes SUNDIALS::nvecserial SUNDIALS::sunmatrixdense SUNDIALS::sunlinsoldense)
+diffeoflow_library_settings(diffeoflow_integrators)

@@ -4,3 +4,4 @@ add_library(diffeoflow::problems ALIAS diffeoflow_problems)
 target_link_libraries(diffeoflow_problems
   PUBLIC diffeoflow::integrators nlohmann_json::nlohmann_json
   PRIVATE PkgConfig::MATIO ZLIB::ZLIB)
+diffeoflow_library_settings(diffeoflow_problems)

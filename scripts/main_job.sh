@@ -10,7 +10,10 @@ here="$(cd "$(dirname "$0")/.." && pwd)"
 # Its own build folder, so that the test build's settings stay untouched.
 cmake -S "$here" -B "$here/build/main" -DCMAKE_BUILD_TYPE=Release \
   -DDIFFEOFLOW_BUILD_BENCHMARKS=OFF -DDIFFEOFLOW_BUILD_TESTS=OFF
-cmake --build "$here/build/main" -j "$(nproc)" --target diffeoflow
+cmake --build "$here/build/main" -j "$(nproc)" --target diffeoflow diffeoflow_python
+# The program to /usr/local/bin, the Python package to the system
+# interpreter's site folder (`/usr/bin/python3 -c "import diffeoflow"`).
+cmake --install "$here/build/main"
 program="$here/build/main/experiments/diffeoflow"
 
 data_args=()

@@ -8,6 +8,7 @@ add_library(diffeoflow::solvers ALIAS diffeoflow_solvers)
 if(DIFFEOFLOW_SOLVERS_SOURCES)
   target_link_libraries(diffeoflow_solvers PUBLIC diffeoflow::problems Ceres::ceres nlohmann_json::nlohmann_json
                         PRIVATE ${CMAKE_DL_LIBS})
+  diffeoflow_library_settings(diffeoflow_solvers)
 else()
   target_link_libraries(diffeoflow_solvers INTERFACE diffeoflow::problems nlohmann_json::nlohmann_json)
 endif()

@@ -141,6 +141,11 @@ SolverSummary SolveAdam(const FitProblem& problem, const AdamOptions& options,
     if (epoch % options.log_every == 0 || is_last || converged) {
       summary.log.push_back({epoch, cost, full_batch ? gradient.norm() : nan,
                              epoch == 0 ? 0.0 : (x - epoch_start).norm(), elapsed()});
+      if (options.on_iteration && !options.on_iteration(summary.log.back())) {
+        return finish(TerminationType::kUserFailure,
+                      Format("stopped by the caller at epoch %d (cost %.6e)", epoch, cost), epoch,
+                      cost);
+      }
     }
     if (converged) {
       return finish(TerminationType::kConverged,

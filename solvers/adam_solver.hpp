@@ -55,6 +55,7 @@ struct AdamOptions {
   double divergence_factor = 1e6;  // kDiverged when C > factor * C(theta_0)
   double gradient_tolerance = 0.0; // 0: disabled; full batch only
   int log_every = 1;               // log every k epochs (and the last)
+  IterationObserver on_iteration;  // empty: none
 
   bool IsValid(std::string* error) const;
 };

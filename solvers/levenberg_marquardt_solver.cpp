@@ -139,8 +139,9 @@ class FitProblemBlockCost final : public ceres::CostFunction {
 // (accepted) iterate whenever the callback runs.
 class RecordingCallback final : public ceres::IterationCallback {
  public:
-  RecordingCallback(const double* state, Eigen::VectorXd* last_good, SolverSummary* summary)
-      : state_(state), last_good_(last_good), summary_(summary) {}
+  RecordingCallback(const double* state, Eigen::VectorXd* last_good, SolverSummary* summary,
+                    const IterationObserver& observer)
+      : state_(state), last_good_(last_good), summary_(summary), observer_(observer) {}
 
   ceres::CallbackReturnType operator()(const ceres::IterationSummary& it) override {
     SolverIterationLog entry;
@@ -156,6 +157,7 @@ class RecordingCallback final : public ceres::IterationCallback {
     if (it.iteration == 0 || it.step_is_successful) {
       *last_good_ = Eigen::Map<const Eigen::VectorXd>(state_, last_good_->size());
     }
+    if (observer_ && !observer_(entry)) return ceres::SOLVER_ABORT;
     return ceres::SOLVER_CONTINUE;
   }
 
@@ -163,6 +165,7 @@ class RecordingCallback final : public ceres::IterationCallback {
   const double* state_;
   Eigen::VectorXd* last_good_;
   SolverSummary* summary_;
+  const IterationObserver& observer_;
   double accepted_cost_ = 0.0;
 };
 
@@ -254,7 +257,7 @@ SolverSummary SolveLevenbergMarquardt(const FitProblem& problem,
   solver_options.logging_type = ceres::SILENT;
   solver_options.minimizer_progress_to_stdout = false;
   solver_options.update_state_every_iteration = true;
-  RecordingCallback callback(x.data(), &last_good, &summary);
+  RecordingCallback callback(x.data(), &last_good, &summary, options.on_iteration);
   solver_options.callbacks.push_back(&callback);
 
   if (!solver_options.IsValid(&error)) {

@@ -78,6 +78,7 @@ struct LevenbergMarquardtOptions {
   int num_threads = 1;  // residual/Jacobian evaluation threads (and OpenBLAS's, see above)
   double initial_trust_region_radius = 1e4;     // Ceres default (1/mu_0)
   int max_linear_solver_iterations = 500;       // CGNR only (Ceres default)
+  IterationObserver on_iteration;               // empty: none
 
   bool IsValid(std::string* error) const;
 };

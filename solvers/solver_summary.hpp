@@ -11,6 +11,7 @@
 // ridge: one entry per alternation round). A quantity a solver does not know
 // is NaN (written as null in JSON).
 #include <nlohmann/json_fwd.hpp>
+#include <functional>
 #include <limits>
 #include <string>
 #include <vector>
@@ -36,6 +37,12 @@ struct SolverIterationLog {
   double step_norm = 0.0;      // |theta_k - theta_{k-1}|_2 (NaN when unknown)
   double elapsed_seconds = 0.0;  // since the solver started
 };
+
+// Called on the solving thread after each logged iteration (every LM
+// iteration, Adam's logged epochs); returning false stops the solve with
+// TerminationType::kUserFailure. Progress reports and interrupts (e.g. a
+// Python KeyboardInterrupt) come this way.
+using IterationObserver = std::function<bool(const SolverIterationLog&)>;
 
 struct SolverSummary {
   std::string solver;  // "ridge", "levenberg_marquardt", "adam", ...

@@ -10,6 +10,7 @@
 #include <fstream>
 #include <map>
 #include <set>
+#include <vector>
 #include <sys/wait.h>
 
 #include "experiments/evaluation.hpp"
@@ -117,6 +118,46 @@ TEST(FitPipelineTest, StageTimesAreTheSolvesAndChecksTheFitMade) {
   EXPECT_LE(stages.warm_start + stages.solver + stages.checks, outcome.total_seconds * 1.01 + 1e-3);
   EXPECT_EQ(outcome.model.provenance.at("stage_seconds"), stages.ToJson());
   EXPECT_EQ(outcome.model.provenance.at("stage_seconds").at("checks").get<double>(), stages.checks);
+}
+
+// The observer sees every stage in order and each LM iteration; an
+// observer that leaves the fit alone changes nothing, and one that says stop
+// ends the fit at that iteration with FitStopped.
+TEST(FitPipelineTest, TheObserverSeesStagesAndIterationsAndCanStopTheFit) {
+  FitConfig config = SmallSyntheticConfig();
+  config.iterations = 3;
+  std::vector<FitProgress> reports;
+  const FitOutcome observed = RunFit(config, [&](const FitProgress& report) {
+    reports.push_back(report);
+    return true;
+  });
+  ASSERT_GE(reports.size(), 4u);
+  EXPECT_EQ(reports.front().stage, "warm_start");
+  EXPECT_EQ(reports[1].stage, "solver");
+  std::vector<int> iterations;
+  for (const FitProgress& report : reports) {
+    if (report.stage == "solver" && report.iteration.iteration > 0) {
+      iterations.push_back(report.iteration.iteration);
+    }
+  }
+  // Each LM iteration of the first solve once, in order (iteration 0 is the initial state).
+  ASSERT_GE(iterations.size(), static_cast<size_t>(observed.summary.iterations));
+  for (size_t k = 1; k < static_cast<size_t>(observed.summary.iterations); ++k) {
+    EXPECT_EQ(iterations[k], iterations[k - 1] + 1);
+  }
+  EXPECT_EQ(reports.back().stage, "checks");  // barrier refinement's check is the certificate
+  const FitOutcome plain = RunFit(config);
+  EXPECT_EQ(observed.model.field->Parameters(), plain.model.field->Parameters());
+
+  int solver_reports = 0;
+  EXPECT_THROW(RunFit(config, [&](const FitProgress& report) {
+                 if (report.stage == "solver" && report.iteration.iteration == 1) ++solver_reports;
+                 return solver_reports == 0;
+               }),
+               FitStopped);
+  EXPECT_EQ(solver_reports, 1);
+  EXPECT_THROW(RunFit(config, [](const FitProgress& report) { return report.stage != "checks"; }),
+               FitStopped);
 }
 
 TEST(FitPipelineTest, StepsRuleRaisesKToTheSmallestTheBoundCertifies) {

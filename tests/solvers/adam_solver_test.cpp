@@ -3,6 +3,8 @@
 
 #include <gtest/gtest.h>
 
+#include <vector>
+
 #include <algorithm>
 #include <map>
 #include <numeric>
@@ -84,6 +86,24 @@ TEST(AdamTest, FisherYatesIsAPermutationAndUniform) {
   std::sort(sorted.begin(), sorted.end());
   for (int i = 0; i < 1000; ++i) ASSERT_EQ(sorted[i], i);
   EXPECT_NE(big, sorted);
+}
+
+TEST(AdamTest, AnObserverSeesEachLoggedEpochAndCanStopTheSolve) {
+  const auto problem = Quadratic();
+  AdamOptions options;
+  options.learning_rate = 0.05;
+  options.epochs = 1000;
+  options.log_every = 10;
+  std::vector<int> seen;
+  options.on_iteration = [&](const SolverIterationLog& entry) {
+    seen.push_back(entry.iteration);
+    return entry.iteration < 30;
+  };
+  Eigen::VectorXd theta = Eigen::VectorXd::Zero(4);
+  const SolverSummary summary = SolveAdam(problem, options, &theta);
+  EXPECT_EQ(summary.termination_type, TerminationType::kUserFailure) << summary.BriefReport();
+  EXPECT_EQ(seen, (std::vector<int>{0, 10, 20, 30}));
+  EXPECT_EQ(summary.iterations, 30);
 }
 
 TEST(AdamTest, HugeLearningRateDiverges) {

@@ -3,6 +3,8 @@
 
 #include <gtest/gtest.h>
 
+#include <vector>
+
 #include <new>
 
 #include "integrators/errors.hpp"
@@ -123,6 +125,23 @@ TEST(LevenbergMarquardtTest, MaxIterationsIsReported) {
   EXPECT_EQ(summary.termination_type, TerminationType::kMaxIterations) << summary.BriefReport();
   EXPECT_EQ(summary.iterations, 2);
   EXPECT_TRUE(summary.IsSolutionUsable());
+}
+
+TEST(LevenbergMarquardtTest, AnObserverSeesEachIterationAndCanStopTheSolve) {
+  RosenbrockProblem problem;
+  Eigen::VectorXd theta = Eigen::Vector2d(-1.2, 1.0);
+  LevenbergMarquardtOptions options;
+  std::vector<int> seen;
+  options.on_iteration = [&](const SolverIterationLog& entry) {
+    seen.push_back(entry.iteration);
+    return entry.iteration < 3;
+  };
+  const SolverSummary summary = SolveLevenbergMarquardt(problem, options, &theta);
+  EXPECT_EQ(summary.termination_type, TerminationType::kUserFailure) << summary.BriefReport();
+  EXPECT_FALSE(summary.IsSolutionUsable());
+  EXPECT_EQ(seen, (std::vector<int>{0, 1, 2, 3}));
+  ASSERT_EQ(summary.log.size(), 4u);
+  EXPECT_EQ(summary.log.back().iteration, 3);
 }
 
 TEST(LevenbergMarquardtTest, FailedInitialEvaluationIsNumericalFailure) {

@@ -1,0 +1,2 @@
+// Empty: the target exists to build the precompiled header that every test
+// file reuses (tests/CMakeLists.txt).
