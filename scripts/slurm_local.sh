@@ -25,9 +25,12 @@ command -v slurmctld > /dev/null && command -v munged > /dev/null ||
 work="$(mktemp -d /tmp/diffeoflow-slurm.XXXXXX)"
 chmod 755 "$work"
 pids=()
+passed=false
+# The daemons always stop; the folder (logs, tables) stays when the run failed.
 cleanup() {
   for pid in "${pids[@]}"; do kill "$pid" 2> /dev/null || true; done
   wait 2> /dev/null || true
+  if $passed; then rm -rf "$work"; else echo "slurm_local.sh: logs kept in $work" >&2; fi
 }
 trap cleanup EXIT
 
@@ -105,3 +108,4 @@ cat "$work"/log/slurm-merge-*.out
 # The same study without Slurm or shards, checked against the merged table.
 "$program" sweep "$config" --out "$work/unsharded" --compare "$study/table.csv"
 echo "slurm_local.sh: the merged table of $tasks Slurm tasks equals the unsharded run"
+passed=true
