@@ -5,9 +5,18 @@ add_library(diffeoflow_experiments STATIC ${DIFFEOFLOW_EXPERIMENTS_SOURCES})
 add_library(diffeoflow::experiments ALIAS diffeoflow_experiments)
 target_link_libraries(diffeoflow_experiments
   PUBLIC diffeoflow::solvers CLI11::CLI11 nlohmann_json::nlohmann_json tomlplusplus::tomlplusplus)
-# Figures (figures.cpp) draw through cairo to SVG and PNG surfaces.
-pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
-target_link_libraries(diffeoflow_experiments PRIVATE PkgConfig::CAIRO)
+# The interpreter that draws the figures (python_plot.hpp says why it is
+# fixed here and not taken from PATH), and the build tree's package folder.
+if(EXISTS /usr/bin/python3)
+  set(DIFFEOFLOW_DEFAULT_PYTHON /usr/bin/python3)
+else()
+  set(DIFFEOFLOW_DEFAULT_PYTHON python3)
+endif()
+set(DIFFEOFLOW_PYTHON "${DIFFEOFLOW_DEFAULT_PYTHON}" CACHE STRING
+    "Python interpreter with matplotlib that draws the figures (overridden at run time by $DIFFEOFLOW_PYTHON)")
+set_source_files_properties(python_plot.cpp PROPERTIES
+  SKIP_PRECOMPILE_HEADERS ON
+  COMPILE_DEFINITIONS "DIFFEOFLOW_PYTHON_EXECUTABLE=\"${DIFFEOFLOW_PYTHON}\";DIFFEOFLOW_PYTHON_BUILD_DIR=\"${CMAKE_BINARY_DIR}/python\"")
 diffeoflow_library_settings(diffeoflow_experiments)
 
 add_executable(diffeoflow main.cpp)

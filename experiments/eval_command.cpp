@@ -1,6 +1,11 @@
 // diffeoflow eval: the metrics of docs/design.md §6.4 for one model file, its
-// stability certificate (certificate.hpp) and, on request, its figure
-// (figures.hpp).
+// stability certificate (certificate.hpp) and, on request, its figure,
+// drawn by the Python package (python_plot.hpp) from the rollouts it writes.
+#include <unistd.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
 #include <iostream>
 #include <memory>
 #include <optional>
@@ -11,14 +16,35 @@
 #include "experiments/certificate.hpp"
 #include "experiments/commands.hpp"
 #include "experiments/evaluation.hpp"
-#include "experiments/figures.hpp"
 #include "experiments/provenance.hpp"
+#include "experiments/python_plot.hpp"
 #include "integrators/errors.hpp"
 #include "problems/size_limits.hpp"
 #include "problems/shape_catalog.hpp"
 
 namespace diffeoflow {
 namespace {
+
+// The rollouts handed to the figure: a file of this process's own, removed
+// whatever happens.
+class TemporaryFile {
+ public:
+  TemporaryFile() {
+    std::string pattern = (std::filesystem::temp_directory_path() / "diffeoflow-rollouts-XXXXXX").string();
+    const int fd = ::mkstemp(pattern.data());
+    if (fd < 0) throw InputError(pattern + ": cannot create a temporary file for the figure's rollouts");
+    ::close(fd);
+    path_ = pattern;
+  }
+  ~TemporaryFile() { std::filesystem::remove(path_, ignored_); }
+  TemporaryFile(const TemporaryFile&) = delete;
+  TemporaryFile& operator=(const TemporaryFile&) = delete;
+  const std::string& path() const { return path_; }
+
+ private:
+  std::string path_;
+  std::error_code ignored_;
+};
 
 struct EvalCommandState {
   std::string model_path;
@@ -33,8 +59,12 @@ struct EvalCommandState {
 };
 
 void RunEvalCommand(EvalCommandState state) {
-  // A bad figure name fails before minutes of work, not after.
-  if (!state.plot_path.empty()) FigureFormatFromPath(state.plot_path);
+  // A bad figure name or a missing matplotlib fails before minutes of work,
+  // not after.
+  if (!state.plot_path.empty()) {
+    FigureFormatFromPath(state.plot_path);
+    RequirePlotting("--plot");
+  }
   state.certificate_options.threads = state.threads;
   std::string error;
   if (!state.no_certify && !state.certificate_options.IsValid(&error)) {
@@ -100,9 +130,16 @@ void RunEvalCommand(EvalCommandState state) {
     WriteFileAtomically(state.rollouts_path, FormatRolloutsCsv(report, demos));
   }
   if (!state.plot_path.empty()) {
-    ModelFigureOptions options;
-    options.note = certificate ? "certificate: " + certificate->VerdictLine() : "certificate: not computed";
-    WriteModelFigure(model, demos, report, state.plot_path, options);
+    // Last: the module writes the figure itself (atomically), so it runs
+    // once everything else is staged; when it fails nothing is committed.
+    const TemporaryFile rollouts;
+    std::ofstream(rollouts.path()) << FormatRolloutsCsv(report, demos);
+    std::vector<std::string> args = {"model", state.model_path, "--rollouts", rollouts.path(), "--out",
+                                     state.plot_path, "--note",
+                                     certificate ? "certificate: " + certificate->VerdictLine()
+                                                 : "certificate: not computed"};
+    if (!state.data_dir.empty()) args.insert(args.end(), {"--data", state.data_dir});
+    RunPlotModule(args);
   }
   outputs_together.Commit();
   if (!state.plot_path.empty()) std::cout << "figure written to " << state.plot_path << "\n";
@@ -133,7 +170,8 @@ void AddEvalCommand(CLI::App& app) {
                       "write the rollouts as CSV (demo,index,t,x1,x2)");
   command->add_option("--plot", state->plot_path,
                       "write a figure (.svg or .png; d = 2 only): demonstrations, reproductions, "
-                      "streamlines of f and contours of |d(x) - z*|");
+                      "streamlines of f and contours of |d(x) - z*| (drawn by the diffeoflow Python package with "
+                      "matplotlib; interpreter: $DIFFEOFLOW_PYTHON or the one it was built for)");
   command->add_option("--certify-resolution", state->certificate_options.resolution,
                       "certificate grid points per coordinate")
       ->check(CLI::Range(2, kMaxGridPointsPerDim))

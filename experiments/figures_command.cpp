@@ -1,10 +1,12 @@
-// diffeoflow figures: the figures and headline table of a finished sweep
-// (experiments/study_figures.hpp).
-#include <iostream>
+// diffeoflow figures: the figures and headline table of a finished sweep,
+// read and drawn by the Python package (python/diffeoflow/plot.py, whose
+// header says what each file holds; python_plot.hpp runs it).
 #include <memory>
+#include <string>
+#include <vector>
 
 #include "experiments/commands.hpp"
-#include "experiments/study_figures.hpp"
+#include "experiments/python_plot.hpp"
 #include "integrators/errors.hpp"
 
 namespace diffeoflow {
@@ -21,32 +23,25 @@ struct FiguresCommandState {
   int threads = 1;
 };
 
+std::string Joined(const std::vector<std::string>& items) {
+  std::string text;
+  for (const std::string& item : items) text += (text.empty() ? "" : ",") + item;
+  return text;
+}
+
 void RunFiguresCommand(const FiguresCommandState& state) {
-  StudyFigureOptions options;
-  options.out_dir = state.out_dir;
-  options.method_keys = state.method_keys;
-  options.data_dir = state.data_dir;
-  if (state.format == "png") {
-    options.format = FigureFormat::kPng;
-  } else if (state.format == "svg") {
-    options.format = FigureFormat::kSvg;
-  } else {
+  if (state.format != "png" && state.format != "svg") {
     throw InputError("--format '" + state.format + "': expected png or svg");
   }
-  options.curve_shapes = state.curve_shapes;
-  options.max_grid_shapes = state.max_grid_shapes;
-  options.threads = state.threads;
-  const StudyFigureReport report = WriteStudyFigures(state.sweep_dir, options);
-  for (const std::string& note : report.notes) std::cerr << "note: " << note << "\n";
-  for (const std::string& missing : report.missing_models) {
-    std::cerr << "no reproductions: " << missing << "\n";
-  }
-  std::cout << "figures of " << state.sweep_dir << ": " << report.ok_points << " ok points ("
-            << report.left_out_points << " failed left out), " << report.shapes.size() << " shapes x "
-            << report.methods.size() << " methods by";
-  for (const std::string& key : report.method_keys) std::cout << " " << key;
-  std::cout << "\n";
-  for (const std::string& file : report.files) std::cout << "wrote " << file << "\n";
+  RequirePlotting("figures");
+  std::vector<std::string> args = {"study", state.sweep_dir, "--format", state.format,
+                                   "--max-grid-shapes", std::to_string(state.max_grid_shapes),
+                                   "--threads", std::to_string(state.threads)};
+  if (!state.out_dir.empty()) args.insert(args.end(), {"--out-dir", state.out_dir});
+  if (!state.method_keys.empty()) args.insert(args.end(), {"--methods", Joined(state.method_keys)});
+  if (!state.data_dir.empty()) args.insert(args.end(), {"--data", state.data_dir});
+  if (!state.curve_shapes.empty()) args.insert(args.end(), {"--curve-shapes", Joined(state.curve_shapes)});
+  RunPlotModule(args);
 }
 
 }  // namespace

@@ -4,8 +4,9 @@
 # Built for the system interpreter by default: Debian's python3-numpy,
 # python3-pytest and python3-matplotlib belong to /usr/bin/python3, and
 # another python3 earlier in PATH (pyenv, a virtualenv) would not see them.
-if(NOT DEFINED Python_EXECUTABLE AND EXISTS /usr/bin/python3)
-  set(Python_EXECUTABLE /usr/bin/python3)
+# The CLI's figures run the same interpreter (DIFFEOFLOW_PYTHON).
+if(NOT DEFINED Python_EXECUTABLE AND EXISTS "${DIFFEOFLOW_PYTHON}")
+  set(Python_EXECUTABLE "${DIFFEOFLOW_PYTHON}")
 endif()
 find_package(Python 3.9 REQUIRED COMPONENTS Interpreter Development.Module)
 set(PYBIND11_FINDPYTHON ON)
@@ -19,6 +20,8 @@ set_target_properties(diffeoflow_python PROPERTIES
   OUTPUT_NAME _core
   LIBRARY_OUTPUT_DIRECTORY ${DIFFEOFLOW_PYTHON_PACKAGE_DIR})
 add_dependencies(diffeoflow_python diffeoflow_version)
+# `eval --plot` and `figures` run this package from the build tree.
+add_dependencies(diffeoflow diffeoflow_python)
 
 file(GLOB DIFFEOFLOW_PYTHON_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/diffeoflow/*.py)
 foreach(source ${DIFFEOFLOW_PYTHON_SOURCES})

@@ -40,14 +40,6 @@ foreach(source ${DIFFEOFLOW_TEST_SOURCES})
   if(name STREQUAL "lasa_dataset_test" OR name STREQUAL "data_command_test")
     target_link_libraries(${name} PRIVATE PkgConfig::MATIO ZLIB::ZLIB)
   endif()
-  # The figure tests parse SVG with libxml2 and decode PNG with libpng,
-  # independently of the cairo writer.
-  if(name STREQUAL "figures_test" OR name STREQUAL "eval_command_test" OR
-     name STREQUAL "study_figures_test")
-    find_package(LibXml2 REQUIRED)
-    find_package(PNG REQUIRED)
-    target_link_libraries(${name} PRIVATE LibXml2::LibXml2 PNG::PNG)
-  endif()
   # The LASA data is never shipped; tests that need it read it from here.
   gtest_discover_tests(${name}
     PROPERTIES ENVIRONMENT "DIFFEOFLOW_DATA=${DIFFEOFLOW_TEST_DATA}"

@@ -119,7 +119,7 @@ def test_the_module_command_line_reads_the_rollouts_eval_writes(cli_model_path, 
     assert not (tmp_path / "absent.png").exists() and not (tmp_path / "bad.png").exists()
 
 
-def test_without_matplotlib_one_line_says_what_to_install(tmp_path):
+def test_without_matplotlib_one_line_says_what_to_install(cli_model_path, tmp_path):
     blocker = tmp_path / "blocker" / "matplotlib"
     blocker.mkdir(parents=True)
     (blocker / "__init__.py").write_text("raise ImportError('matplotlib is blocked by the test')\n")
@@ -127,6 +127,12 @@ def test_without_matplotlib_one_line_says_what_to_install(tmp_path):
     check = run_module("check", env=env)
     assert check.returncode == 1
     assert check.stderr.count("\n") == 1 and "python3-matplotlib" in check.stderr, check.stderr
+    out = tmp_path / "model.png"
+    evaluated = subprocess.run([cli(), "eval", str(cli_model_path), "--no-certify", "--plot", str(out)],
+                               capture_output=True, text=True, env=env)
+    assert evaluated.returncode == 1
+    assert evaluated.stderr.count("\n") == 1 and "python3-matplotlib" in evaluated.stderr, evaluated.stderr
+    assert not out.exists()
 
 
 @pytest.fixture(scope="module")

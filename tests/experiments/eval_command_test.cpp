@@ -1,8 +1,8 @@
 // diffeoflow eval through the command line: the certificate in the report
-// and the JSON, the figure (decoded by libpng, independently of cairo), and
-// the exit status of a violated model with and without --allow-unstable.
+// and the JSON, the figure drawn by the Python module it runs (its pixels are
+// tested in python/tests/test_plot.py), and the exit status of a violated
+// model with and without --allow-unstable.
 #include <gtest/gtest.h>
-#include <png.h>
 #include <sys/wait.h>
 
 #include <algorithm>
@@ -37,12 +37,13 @@ std::string ReadAll(const std::string& path) {
   return text.str();
 }
 
-CliResult RunCli(const std::string& args) {
+CliResult RunCli(const std::string& args, const std::string& environment = "") {
   // ctest runs the tests of this file as concurrent processes: one capture
   // file pair per test.
   const std::string test = ::testing::UnitTest::GetInstance()->current_test_info()->name();
   const std::string out_path = TempPath(test + ".out"), err_path = TempPath(test + ".err");
-  const std::string command = std::string(DIFFEOFLOW_CLI) + " " + args + " >" + out_path + " 2>" + err_path;
+  const std::string command = (environment.empty() ? "" : "env " + environment + " ") +
+                              std::string(DIFFEOFLOW_CLI) + " " + args + " >" + out_path + " 2>" + err_path;
   const int status = std::system(command.c_str());
   CliResult result{WIFEXITED(status) ? WEXITSTATUS(status) : -1, ReadAll(out_path), ReadAll(err_path)};
   fs::remove(out_path);
@@ -52,27 +53,23 @@ CliResult RunCli(const std::string& args) {
 
 struct PngSize {
   bool ok = false;
-  int width = 0, height = 0, non_white = 0;
+  int width = 0, height = 0;
+  size_t bytes = 0;
 };
 
-PngSize DecodePng(const std::string& path) {
+// The size from the PNG signature and IHDR chunk.
+PngSize ReadPngSize(const std::string& path) {
+  const std::string bytes = ReadAll(path);
   PngSize result;
-  png_image image;
-  std::memset(&image, 0, sizeof(image));
-  image.version = PNG_IMAGE_VERSION;
-  if (!png_image_begin_read_from_file(&image, path.c_str())) return result;
-  image.format = PNG_FORMAT_RGB;
-  std::vector<unsigned char> rgb(PNG_IMAGE_SIZE(image));
-  if (!png_image_finish_read(&image, nullptr, rgb.data(), 0, nullptr)) {
-    png_image_free(&image);
+  if (bytes.size() < 24 || bytes.compare(0, 8, "\x89PNG\r\n\x1a\n") != 0 || bytes.compare(12, 4, "IHDR") != 0) {
     return result;
   }
-  result.ok = true;
-  result.width = static_cast<int>(image.width);
-  result.height = static_cast<int>(image.height);
-  for (size_t k = 0; k + 2 < rgb.size(); k += 3) {
-    if (rgb[k] < 250 || rgb[k + 1] < 250 || rgb[k + 2] < 250) ++result.non_white;
-  }
+  auto be32 = [&](size_t at) {
+    int value = 0;
+    for (size_t k = 0; k < 4; ++k) value = (value << 8) | static_cast<unsigned char>(bytes[at + k]);
+    return value;
+  };
+  result = {true, be32(16), be32(20), bytes.size()};
   return result;
 }
 
@@ -104,11 +101,14 @@ TEST(EvalCommandTest, WritesTheCertificateAndAFigure) {
   EXPECT_EQ(certificate["options"]["resolution"], 9);
   EXPECT_TRUE(json.contains("mean"));
 
-  const PngSize png = DecodePng(png_path);
-  ASSERT_TRUE(png.ok);
+  const PngSize png = ReadPngSize(png_path);
+  ASSERT_TRUE(png.ok) << png_path;
   EXPECT_EQ(png.width, 760);
   EXPECT_EQ(png.height, 800);
-  EXPECT_GT(png.non_white, png.width * png.height / 50);
+  EXPECT_GT(png.bytes, 20000u);  // a drawn figure, not a blank page
+  for (const auto& entry : fs::directory_iterator(fs::path(png_path).parent_path())) {
+    EXPECT_EQ(entry.path().string().find(png_path + ".tmp-"), std::string::npos) << entry.path();
+  }
 
   const CliResult skipped = RunCli("eval " + model_path + " --no-certify --json " + json_path);
   ASSERT_EQ(skipped.status, 0) << skipped.err;
@@ -120,6 +120,16 @@ TEST(EvalCommandTest, WritesTheCertificateAndAFigure) {
   EXPECT_NE(bad.status, 0);
   EXPECT_NE(bad.err.find(bad_plot), std::string::npos) << bad.err;
   EXPECT_FALSE(fs::exists(bad_plot));
+
+  // Without an interpreter: one line saying what to install, and no file.
+  for (const auto& path : {json_path, png_path}) fs::remove(path);
+  const CliResult missing = RunCli("eval " + model_path + " --no-certify --plot " + png_path + " --json " +
+                                   json_path, "DIFFEOFLOW_PYTHON=/nonexistent/python3");
+  EXPECT_EQ(missing.status, 1);
+  EXPECT_EQ(std::count(missing.err.begin(), missing.err.end(), '\n'), 1) << missing.err;
+  EXPECT_NE(missing.err.find("python3-matplotlib"), std::string::npos) << missing.err;
+  EXPECT_FALSE(fs::exists(png_path));
+  EXPECT_FALSE(fs::exists(json_path));
   for (const auto& path : {model_path, json_path, png_path}) fs::remove(path);
 }
 

@@ -1,6 +1,6 @@
 #pragma once
 // Shared by the sweep and study-figure tests (tests/experiments/
-// sweep_test.cpp, study_figures_test.cpp): a study small enough to run in a
+// sweep_test.cpp, figures_command_test.cpp): a study small enough to run in a
 // test, reading a result file back, and running the CLI.
 #include <sys/wait.h>
 
