@@ -14,7 +14,7 @@
 #include <pybind11/stl.h>
 
 #include <algorithm>
-#include <cstring>
+#include <limits>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -64,6 +64,9 @@ PointSet AsPointSet(const InputArray& array, int d, const char* name) {
   if (array.shape(1) != d) {
     throw InputError(where + "expected an (n, " + std::to_string(d) + ") array (one point per row), got " +
                      std::to_string(array.shape(1)) + " columns");
+  }
+  if (array.shape(0) > std::numeric_limits<int>::max()) {
+    throw InputError(where + "more than " + std::to_string(std::numeric_limits<int>::max()) + " points");
   }
   return {Eigen::Map<const Eigen::MatrixXd>(array.data(), d, array.shape(0)), false};
 }
@@ -133,10 +136,10 @@ class PyModel {
           system.Map(set.points.col(i).data(), z_out.col(i).data());
           return;
         }
-        Eigen::MatrixXd J_point(d, d);  // column-major; the array is row-major per point
+        // Map writes J column-major; the array holds each point's J row-major.
+        Eigen::Map<Eigen::MatrixXd> J_point(J_out + i * d * d, d, d);
         system.Map(set.points.col(i).data(), z_out.col(i).data(), J_point.data());
-        Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
-            J_out + i * d * d, d, d) = J_point;
+        J_point.transposeInPlace();
       });
     }
     if (jacobian) return py::make_tuple(z, J);
