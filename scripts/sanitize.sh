@@ -1,17 +1,18 @@
 #!/usr/bin/env bash
-# Builds the debug-asan preset (Debug, AddressSanitizer and
+# Builds the asan preset (-O1 -g with asserts, AddressSanitizer and
 # UndefinedBehaviorSanitizer) and runs the test suite under it. Any report
 # fails the run: ASan aborts on the first error, UBSan is made fatal here.
 #
 #   scripts/sanitize.sh [CTEST_ARGS...]     e.g. scripts/sanitize.sh -R hardening
 #
-# The whole suite is several times slower than the Release run (the fits are
-# unoptimised); it is not part of CI (scripts/test.sh), which must stay fast.
+# -O1 rather than Debug: unoptimised fits made the whole suite too slow to
+# run. It is still several times slower than the Release run, so it is not
+# part of CI (scripts/test.sh), which must stay fast.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cmake --preset debug-asan -DDIFFEOFLOW_BUILD_TESTS=ON \
+cmake --preset asan -DDIFFEOFLOW_BUILD_TESTS=ON \
   ${DIFFEOFLOW_TEST_DATA:+-DDIFFEOFLOW_TEST_DATA="$DIFFEOFLOW_TEST_DATA"}
-cmake --build --preset debug-asan -j2
+cmake --build --preset asan -j2
 export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=1}
 export UBSAN_OPTIONS=${UBSAN_OPTIONS:-halt_on_error=1:print_stacktrace=1}
-ctest --preset debug-asan -j2 --no-tests=error "$@"
+ctest --preset asan -j2 --no-tests=error "$@"
