@@ -21,6 +21,11 @@ LearnedSystem::LearnedSystem(Model model)
       e_(Dim()),
       J_(Dim(), Dim()),
       lu_(Dim()) {
+  // A model made in code may have no normalisation; only data-unit queries need it.
+  if (model_.normalisation.min.size() == Dim() && model_.normalisation.max.size() == Dim()) {
+    range_ = model_.normalisation.max - model_.normalisation.min;
+  }
+  x_norm_.resize(Dim());
   if (rk_flow_) workspace_.emplace(rk_flow_->NewPointWorkspace(*model_.field));
   Map(model_.goal.data(), z_star_.data());
 }
@@ -37,6 +42,15 @@ void LearnedSystem::Map(const double* x, double* z, double* J) {
   flow_->Evaluate(*model_.field, Eigen::Map<const Eigen::MatrixXd>(x, d, 1), request, &out);
   Eigen::Map<Eigen::VectorXd>(z, d) = out.z.col(0);
   if (J) Eigen::Map<Eigen::VectorXd>(J, d * d) = out.J.col(0);
+}
+
+void LearnedSystem::VelocityInDataUnits(const double* x_data, double* f_data) {
+  const int d = Dim();
+  if (range_.size() != d) throw InputError("the model has no normalisation: no data units to query in");
+  const Eigen::Map<const Eigen::VectorXd> x(x_data, d);
+  x_norm_.array() = (x - model_.normalisation.min).array() / range_.array() - 0.5;
+  Velocity(x_norm_.data(), f_data);
+  Eigen::Map<Eigen::VectorXd>(f_data, d).array() *= range_.array();
 }
 
 void LearnedSystem::Velocity(const double* x, double* f) {

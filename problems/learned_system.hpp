@@ -5,7 +5,14 @@
 //   f(x) = -J(x)^-1 A (d(x) - z*),   z = d(x),
 //
 // in the model's normalised coordinates (Normalisation maps them to dataset
-// units: x_data = (x + 0.5) (max - min) + min, xdot_data = xdot (max - min)).
+// units: x_data = (x + 0.5) (max - min) + min, xdot_data = xdot (max - min)),
+// or in those units (VelocityInDataUnits: the file's units for a model
+// fitted to your own demonstrations; for LASA, the dataset's units shifted so
+// that the goal is the origin):
+//
+//   f_data(x_data) = (max - min) o f(x),   x = (x_data - min) / (max - min) - 0.5
+//
+// (o: per coordinate), the chain rule through the affine normalisation.
 //
 // Queries of euler and rk4 models are allocation-free: every buffer is made
 // by the constructor and z* is computed once. A LearnedSystem is not
@@ -39,6 +46,8 @@ class LearnedSystem {
   // f(x); x and f hold Dim() numbers. Throws NumericalError when J(x) is
   // singular (the model folds at x).
   void Velocity(const double* x, double* f);
+  // The same query in data units (above); allocation-free like Velocity.
+  void VelocityInDataUnits(const double* x_data, double* f_data);
   // z = d(x), and J = dd/dx (column-major) when J is non-null.
   void Map(const double* x, double* z, double* J = nullptr);
 
@@ -49,6 +58,7 @@ class LearnedSystem {
   std::optional<ExplicitRkFlow::PointWorkspace> workspace_;
   Eigen::VectorXd z_star_;
   Eigen::VectorXd z_, e_;
+  Eigen::VectorXd range_, x_norm_;  // max - min; the normalised query
   Eigen::MatrixXd J_;
   Eigen::PartialPivLU<Eigen::MatrixXd> lu_;
 };

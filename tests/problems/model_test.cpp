@@ -97,6 +97,41 @@ TEST(LearnedSystemTest, AgreesWithTheNaturalGradientSystem) {
   EXPECT_EQ(f_goal[1], 0.0);
 }
 
+// f in data units is the time derivative of the trajectory mapped to data
+// units: along the closed-form rollout x(t) (normalised), x_data(t) =
+// ToDataset(x(t)), and (x_data(t + h) - x_data(t - h)) / 2h ~ f_data(x_data(t)).
+// h = 1e-4: the trajectory's third derivative is O(1) per unit of time
+// here, so the truncation error is ~h^2 = 1e-8 and rounding ~1e-16 / h =
+// 1e-12 relative; tolerance 1e-6 of |f_data|, whose entries are O(10) (the
+// ranges are 43 and 35).
+TEST(LearnedSystemTest, VelocityInDataUnitsIsTheDerivativeOfTheDataUnitTrajectory) {
+  LearnedSystem system(MakeTestModel("rff", "rk4"));
+  const Model& model = system.model();
+  const auto flow = MakeFlow(model.flow, 1);
+  const NaturalGradientSystem reference(*model.field, *flow, model.goal, model.latent);
+  const InverseMap inverse = [&](const Eigen::MatrixXd& z) { return flow->Inverse(*model.field, z); };
+  const double h = 1e-4;
+  for (const Eigen::Vector2d& x0 : {Eigen::Vector2d(0.3, -0.2), Eigen::Vector2d(-0.4, 0.35)}) {
+    const Eigen::Vector3d t(0.5 - h, 0.5, 0.5 + h);
+    const Eigen::MatrixXd path = reference.Rollout(x0, t, inverse);
+    const Eigen::VectorXd before = model.normalisation.ToDataset(path.col(0));
+    const Eigen::VectorXd at = model.normalisation.ToDataset(path.col(1));
+    const Eigen::VectorXd after = model.normalisation.ToDataset(path.col(2));
+    const Eigen::VectorXd numeric = (after - before) / (2 * h);
+    Eigen::Vector2d f_data, f;
+    system.VelocityInDataUnits(at.data(), f_data.data());
+    EXPECT_LT((f_data - numeric).norm(), 1e-6 * numeric.norm()) << f_data.transpose() << " vs " << numeric.transpose();
+    // And it is f scaled by the ranges, not f itself.
+    system.Velocity(path.col(1).data(), f.data());
+    EXPECT_GT((f_data - f).norm(), 0.5 * f_data.norm());
+  }
+  Model bare = MakeTestModel("rff", "rk4");
+  bare.normalisation = Normalisation{};
+  LearnedSystem without(std::move(bare));
+  double x[2] = {0, 0}, f[2];
+  EXPECT_THROW(without.VelocityInDataUnits(x, f), InputError);
+}
+
 std::string WriteFile(const std::string& name, const std::string& contents) {
   const std::string path = ::testing::TempDir() + name;
   std::ofstream(path) << contents;
