@@ -44,8 +44,11 @@
 //    covers. bound_holds = true, step_bound empty.
 //
 // 3. Grid check on the enlarged box: the data box scaled by box_scale about
-//    its centre (LASA data are normalised to [-0.5, 0.5]^d, the default data
-//    box), resolution^d points, coordinate 0 varying fastest. At each point:
+//    its centre (LASA data and own demonstrations are normalised to
+//    [-0.5, 0.5]^d, the default data box), resolution^d points, coordinate 0
+//    varying fastest. Any d: d enters through the grid's size (at most
+//    kMaxCertificateGridPoints, so resolution <= 158 at d = 3, 44 at d = 4)
+//    and the d x d solves (closed form at d = 2, partial-pivoting LU else). At each point:
 //    det J(x) (min and the argmin: worst_point), and a rollout of
 //    xdot = f(x) = -J(x)^-1 A (d(x) - z*) (LearnedSystem) up to horizon.
 //    A rollout
@@ -186,7 +189,7 @@ struct Certificate {
   Eigen::VectorXd box_lower, box_upper;   // the enlarged box
   std::string explanation;
 
-  // "certified", "checked", or "violated at (x1, x2): det J = ..." /
+  // "certified", "checked", or "violated at (x1, ..., xd): det J = ..." /
   // "violated: n of N rollouts ...".
   std::string VerdictLine() const;
 };

@@ -12,8 +12,10 @@
 #include "experiments/commands.hpp"
 #include "experiments/evaluation.hpp"
 #include "experiments/figures.hpp"
+#include "experiments/fit_config.hpp"
 #include "experiments/provenance.hpp"
 #include "integrators/errors.hpp"
+#include "problems/demonstration_file.hpp"
 #include "problems/size_limits.hpp"
 #include "problems/shape_catalog.hpp"
 
@@ -23,6 +25,7 @@ namespace {
 struct EvalCommandState {
   std::string model_path;
   std::string data_dir;
+  std::string demos_path;
   std::string json_path;
   std::string rollouts_path;
   std::string plot_path;
@@ -31,6 +34,38 @@ struct EvalCommandState {
   bool no_certify = false;
   bool allow_unstable = false;
 };
+
+// The demonstration-file keys the model was fitted with, from its
+// provenance (untrusted like the rest of the file: each value goes through
+// the key's parser). The goal and the normalisation are the model's own.
+DemonstrationFileOptions FittedDemosOptions(const Model& model, const std::string& model_path) {
+  FitConfig config;
+  const nlohmann::json* keys = model.provenance.contains("config") ? &model.provenance.at("config") : nullptr;
+  for (const char* key : {"demos_smoothing_window", "demos_velocities", "demos_goal_tolerance"}) {
+    if (keys == nullptr || !keys->is_object() || !keys->contains(key)) continue;
+    const nlohmann::json& value = keys->at(key);
+    if (!value.is_string()) {
+      throw InputError(model_path + ": provenance.config." + key + ": expected a string");
+    }
+    try {
+      config.SetKey(key, value.get<std::string>());
+    } catch (const InputError& error) {
+      throw InputError(model_path + ": provenance.config: " + error.what());
+    }
+  }
+  DemonstrationFileOptions options = config.demos_options;
+  options.fixed_normalisation = model.normalisation;
+  options.goal = model.normalisation.ToDataset(model.goal);
+  return options;
+}
+
+// The file the model was fitted to when it was your own (empty for a shape).
+std::string FittedDemosFile(const Model& model) {
+  if (!model.provenance.contains("config") || !model.provenance.at("config").is_object()) return "";
+  const nlohmann::json& config = model.provenance.at("config");
+  if (!config.contains("demos") || !config.at("demos").is_string()) return "";
+  return config.at("demos").get<std::string>();
+}
 
 void RunEvalCommand(EvalCommandState state) {
   // A bad figure name fails before minutes of work, not after.
@@ -60,8 +95,22 @@ void RunEvalCommand(EvalCommandState state) {
     throw InputError(state.plot_path + ": only two-dimensional models can be plotted (" + state.model_path +
                      " has d = " + std::to_string(model.goal.size()) + ")");
   }
-  const DemonstrationSet demos = LoadShape(
-      model.shape, state.data_dir.empty() ? std::nullopt : std::optional<std::string>(state.data_dir));
+  if (!state.demos_path.empty() && !state.data_dir.empty()) {
+    throw InputError("eval: give --data (a LASA folder) or --demos (a demonstration file), not both");
+  }
+  DemonstrationSet demos;
+  if (!state.demos_path.empty()) {
+    demos = LoadDemonstrationFile(state.demos_path, FittedDemosOptions(model, state.model_path));
+    demos.goal = model.goal;  // the model's own, not its round trip through the units
+  } else {
+    const std::string fitted = FittedDemosFile(model);
+    if (!fitted.empty()) {
+      throw InputError(state.model_path + ": fitted to the demonstration file '" + fitted +
+                       "'; pass --demos FILE (eval reads no path stored in a model file)");
+    }
+    demos = LoadShape(model.shape,
+                      state.data_dir.empty() ? std::nullopt : std::optional<std::string>(state.data_dir));
+  }
   if (model.provenance.contains("data_sha256") &&
       model.provenance["data_sha256"] != DataSha256(demos.source)) {
     std::cerr << "diffeoflow: warning: " << demos.source
@@ -126,6 +175,9 @@ void AddEvalCommand(CLI::App& app) {
       ->required()
       ->check(CLI::ExistingFile);
   command->add_option("--data", state->data_dir, "folder with the LASA .mat files");
+  command->add_option("--demos", state->demos_path,
+                      "a demonstration file (CSV or .npz, as fit --demos) to evaluate on, in the "
+                      "model's normalisation; needed for a model fitted to your own file");
   command->add_option("--json", state->json_path,
                       "write per-demo and mean metrics and the certificate (key \"certificate\", "
                       "with its options) as JSON");

@@ -90,8 +90,22 @@ void AddFitCommand(CLI::App& app) {
   const FitConfig defaults;
   const auto values = defaults.ToMap();
   const std::map<std::string, std::string> help = {
-      {"shape", "LASA shape name, or synthetic"},
+      {"shape", "LASA shape name, or synthetic (leave unset with demos)"},
       {"data", "folder with the LASA .mat files"},
+      {"demos",
+       "your own demonstrations, read instead of a shape: CSV (demo,t,x1..xd[,xdot1..xdotd]) or "
+       "NumPy .npz (arrays demo, t, x[, xdot])"},
+      {"demos_smoothing_window",
+       "demos: Savitzky-Golay window (odd, order 3) on the positions; 0: no smoothing"},
+      {"demos_velocities",
+       "demos: auto (the file's xdot when present, else forward differences) | file | differences"},
+      {"demos_goal",
+       "demos: the goal in the file's units (d numbers, comma separated), or auto (the mean of "
+       "the demos' last points)"},
+      {"demos_goal_tolerance",
+       "demos: largest distance of a demo's last point from the goal (normalised units)"},
+      {"demos_normalisation",
+       "demos: per_coordinate (each coordinate to [-0.5, 0.5]) | uniform (one scale for all)"},
       {"field", "rff | igk | mlp"},
       {"features", "number of features m (igk: rounded to a full grid; unset: 300 for rff, 900 for igk)"},
       {"width", "kernel width l"},

@@ -85,6 +85,29 @@ std::string FormatReal(double value) {
   return stream.str();
 }
 
+// "auto", or d comma-separated finite numbers (a TOML array arrives so).
+std::optional<Eigen::VectorXd> ParseGoal(const std::string& key, const std::string& value) {
+  if (value == "auto") return std::nullopt;
+  std::vector<double> numbers;
+  std::stringstream stream(value);
+  std::string item;
+  while (std::getline(stream, item, ',')) {
+    if (numbers.size() == static_cast<size_t>(kMaxDim)) {
+      BadValue(key, value, "auto or at most " + std::to_string(kMaxDim) + " numbers");
+    }
+    numbers.push_back(ParseReal(key, item, -std::numeric_limits<double>::max(), false));
+  }
+  if (numbers.empty()) BadValue(key, value, "auto or a comma-separated list of numbers (file units)");
+  return Eigen::Map<const Eigen::VectorXd>(numbers.data(), static_cast<Eigen::Index>(numbers.size()));
+}
+
+std::string FormatGoal(const std::optional<Eigen::VectorXd>& goal) {
+  if (!goal) return "auto";
+  std::string text;
+  for (Eigen::Index i = 0; i < goal->size(); ++i) text += (i ? "," : "") + FormatReal((*goal)[i]);
+  return text;
+}
+
 struct KeyHandler {
   std::function<void(FitConfig&, const std::string&, const std::string&)> set;
   std::function<std::string(const FitConfig&)> get;
@@ -94,8 +117,31 @@ const std::map<std::string, KeyHandler>& Handlers() {
   using C = FitConfig;
   using S = const std::string&;
   static const std::map<std::string, KeyHandler> handlers = {
-      {"shape", {[](C& c, S, S v) { c.shape = v; }, [](const C& c) { return c.shape; }}},
+      // With demos the data is the file: the shape reads as empty (a sweep
+      // table's shape column is then blank, the demos column names the file).
+      {"shape", {[](C& c, S, S v) { c.shape = v; },
+                 [](const C& c) { return c.demos.empty() ? c.shape : std::string(); }}},
       {"data", {[](C& c, S, S v) { c.data_dir = v; }, [](const C& c) { return c.data_dir; }}},
+      {"demos", {[](C& c, S, S v) { c.demos = v; }, [](const C& c) { return c.demos; }}},
+      {"demos_smoothing_window",
+       {[](C& c, S k, S v) {
+          c.demos_options.smoothing_window = ParseInt(k, v, 0, static_cast<int>(kMaxDemonstrationSamples));
+          c.demos_options.Validate();
+        },
+        [](const C& c) { return std::to_string(c.demos_options.smoothing_window); }}},
+      {"demos_velocities",
+       {[](C& c, S k, S v) { c.demos_options.velocities = ParseChoice(k, v, {"auto", "file", "differences"}); },
+        [](const C& c) { return c.demos_options.velocities; }}},
+      {"demos_goal", {[](C& c, S k, S v) { c.demos_options.goal = ParseGoal(k, v); },
+                      [](const C& c) { return FormatGoal(c.demos_options.goal); }}},
+      {"demos_goal_tolerance",
+       {[](C& c, S k, S v) { c.demos_options.goal_tolerance = ParseReal(k, v, 0.0, false); },
+        [](const C& c) { return FormatReal(c.demos_options.goal_tolerance); }}},
+      {"demos_normalisation",
+       {[](C& c, S k, S v) {
+          c.demos_options.normalisation = ParseChoice(k, v, {"per_coordinate", "uniform"});
+        },
+        [](const C& c) { return c.demos_options.normalisation; }}},
       {"field", {[](C& c, S k, S v) { c.field = ParseChoice(k, v, {"rff", "igk", "mlp"}); },
                  [](const C& c) { return c.field; }}},
       {"features", {[](C& c, S k, S v) { c.features = ParseInt(k, v, 1, kMaxFeatures); },
@@ -270,6 +316,10 @@ std::vector<std::string> FitConfig::Keys() {
 
 void FitConfig::Validate() const {
   collocation.Validate();
+  demos_options.Validate();
+  if (!demos.empty() && !shape.empty() && shape != FitConfig().shape) {
+    throw InputError("keys 'shape' and 'demos': give one (demos reads your file in place of a shape)");
+  }
   if (solver == "ridge") {
     if (field == "mlp") throw InputError("solver 'ridge' needs a linear field (field = rff or igk)");
     if (integrator != "euler" || steps != 1 || loss != "latent") {

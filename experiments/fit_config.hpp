@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "problems/collocation.hpp"
+#include "problems/demonstration_file.hpp"
 
 namespace diffeoflow {
 
@@ -25,6 +26,13 @@ struct FitConfig {
   // Data.
   std::string shape = "synthetic";
   std::string data_dir;  // empty: --data, DIFFEOFLOW_DATA, then data/lasa
+  // Your own demonstrations (problems/demonstration_file.hpp): a CSV or .npz
+  // file read instead of `shape`, which then must stay unset. Keys
+  // demos_smoothing_window, demos_velocities, demos_goal (auto: the mean of
+  // the demos' last points), demos_goal_tolerance, demos_normalisation set
+  // demos_options; they apply to the file only.
+  std::string demos;
+  DemonstrationFileOptions demos_options;
 
   // Field.
   std::string field = "rff";            // rff | igk | mlp

@@ -14,11 +14,13 @@
 #include "experiments/provenance.hpp"
 #include "integrators/errors.hpp"
 #include "problems/collocation.hpp"
+#include "problems/demonstration_file.hpp"
 #include "problems/demonstration_fit_problem.hpp"
 #include "problems/igk_field.hpp"
 #include "problems/mlp_field.hpp"
 #include "problems/rff_field.hpp"
 #include "problems/shape_catalog.hpp"
+#include "problems/size_limits.hpp"
 #include "solvers/ridge_solver.hpp"
 #include "solvers/solver.hpp"
 
@@ -361,11 +363,39 @@ nlohmann::json LeaveOneOut(const FitConfig& config, const DemonstrationSet& demo
 
 FitOutcome RunFit(const FitConfig& config) {
   config.Validate();
+  if (!config.demos.empty()) return RunFit(config, LoadDemonstrationFile(config.demos, config.demos_options));
   return RunFit(config, LoadShape(config.shape, DataDir(config)));
 }
 
+namespace {
+
+// The grids are per_dim^d points: a size that was harmless at d = 2 can be
+// out of reach at d = 3 or 4, so each is checked against the data's d,
+// naming the key, before anything is allocated.
+void CheckGridSizes(const FitConfig& config, int d) {
+  const bool refinement = config.solver != "ridge" && config.collocation.HasBarrier() && config.barrier_rounds > 0;
+  const bool collocation = config.collocation.HasSmoothness() || config.collocation.HasBarrier();
+  for (const auto& [key, per_dim, used] :
+       {std::tuple<const char*, int, bool>{"collocation_points", config.collocation.points_per_dim, collocation},
+        {"barrier_check_points", config.barrier_check_points, refinement},
+        {"certify_resolution", config.certify_resolution, config.certify}}) {
+    if (!used) continue;
+    const double total = std::pow(static_cast<double>(per_dim), d);
+    if (total > kMaxCertificateGridPoints) {
+      const int largest = static_cast<int>(std::floor(std::pow(kMaxCertificateGridPoints, 1.0 / d) + 1e-9));
+      throw InputError("key '" + std::string(key) + "': " + std::to_string(per_dim) + "^" + std::to_string(d) +
+                       " grid points for d = " + std::to_string(d) + ", more than the limit of " +
+                       std::to_string(static_cast<long long>(kMaxCertificateGridPoints)) + "; set " + key +
+                       " <= " + std::to_string(largest));
+    }
+  }
+}
+
+}  // namespace
+
 FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations) {
   config.Validate();
+  CheckGridSizes(config, demonstrations.Dim());
   const auto start = std::chrono::steady_clock::now();
   FitOutcome outcome;
   outcome.demonstrations = std::move(demonstrations);

@@ -2,7 +2,8 @@
 // One fit, end to end: config -> demonstrations -> field + flow -> warm
 // start -> solver -> Model. The fit command and the sweep both run this.
 //
-//   1. the shape's demonstrations (LoadShape);
+//   1. the demonstrations: the shape's (LoadShape), or the file `demos`
+//      (LoadDemonstrationFile, problems/demonstration_file.hpp);
 //   2. the field: rff (m features, width l, seeded), igk (a grid of
 //      round(m^(1/d)) points per coordinate over the data box plus
 //      igk_margin), mlp ([d, mlp_hidden..., d], seeded);

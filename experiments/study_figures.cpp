@@ -357,6 +357,16 @@ StudyFigureReport WriteStudyFigures(const std::string& sweep_dir, const StudyFig
         report.missing_models.push_back(where + model_path.string() + " not found");
         continue;
       }
+      // A point fitted to your own file: the study names no shape to load,
+      // and figures reads no path stored in a point file.
+      if (result.contains("config") && result.at("config").is_object() &&
+          result.at("config").contains("demos") && result.at("config").at("demos").is_string() &&
+          !result.at("config").at("demos").get<std::string>().empty()) {
+        report.notes.push_back("trajectories not written: the points were fitted to a demonstration file "
+                               "(draw them with eval --demos FILE --plot)");
+        drawable = false;
+        break;
+      }
       if (!demos) {
         try {
           demos = LoadShape(report.shapes[s], data_dir);

@@ -124,7 +124,7 @@ std::optional<std::pair<std::string, json>> ReadPointFile(const std::string& pat
 // The keys that identify a point to a reader: shape, the grid axes, seed.
 std::string PointLabel(const Study& study, const StudyPoint& point) {
   const auto values = point.config.ToMap();
-  std::string label = "shape=" + values.at("shape");
+  std::string label = point.config.demos.empty() ? "shape=" + values.at("shape") : "demos=" + values.at("demos");
   for (const auto& [key, axis] : study.grid) label += " " + key + "=" + values.at(key);
   return label + " seed=" + values.at("seed");
 }
@@ -425,6 +425,12 @@ Study ParseStudy(const std::string& toml_text, const std::string& source) {
     }
   }
   if (has_shape && has_shapes) throw InputError(source + ": give shape or shapes, not both");
+  const bool own_demos = !study.fixed.demos.empty() ||
+                         std::any_of(study.grid.begin(), study.grid.end(),
+                                     [](const auto& axis) { return axis.first == "demos"; });
+  if (own_demos && (has_shape || has_shapes)) {
+    throw InputError(source + ": key 'demos' reads your file in place of a shape: give demos or shape(s), not both");
+  }
   if (has_seed && has_seeds) throw InputError(source + ": give seed or seeds, not both");
   for (const auto& [axis, values] : study.grid) {
     if (table.contains(axis)) {
@@ -469,7 +475,11 @@ json CanonicalPointConfig(const FitConfig& config) {
 }
 
 std::string PointKey(const FitConfig& config, const std::string& code_version) {
-  return Sha256(CanonicalPointConfig(config).dump() + "\n" + code_version);
+  const std::string key = CanonicalPointConfig(config).dump() + "\n" + code_version;
+  // A demonstration file is named by a path, whose contents can change:
+  // the key holds the contents' hash too, so an edited file is refitted.
+  if (!config.demos.empty()) return Sha256(key + "\n" + Sha256OfFile(config.demos));
+  return Sha256(key);
 }
 
 ShardSpec ShardSpec::Parse(const std::string& text) {

@@ -5,6 +5,7 @@
 #include <random>
 
 #include "integrators/errors.hpp"
+#include "problems/size_limits.hpp"
 
 namespace diffeoflow {
 
@@ -33,8 +34,18 @@ Eigen::MatrixXd CollocationPoints(int d, const CollocationOptions& options) {
   if (d < 1) throw InputError("collocation points need a dimension of at least 1");
   const double half_width = 0.5 * options.box_scale;
   const int per_dim = options.points_per_dim;
-  int n = 1;
-  for (int a = 0; a < d; ++a) n *= per_dim;
+  // Counted in long long and capped before the product can overflow an int
+  // (points_per_dim^d grows fast with d).
+  long long count = 1;
+  for (int a = 0; a < d; ++a) {
+    count *= per_dim;
+    if (count > static_cast<long long>(kMaxCertificateGridPoints)) {
+      throw InputError("collocation grid: points_per_dim^d = " + std::to_string(per_dim) + "^" +
+                       std::to_string(d) + " points, more than the limit of " +
+                       std::to_string(static_cast<long long>(kMaxCertificateGridPoints)));
+    }
+  }
+  const int n = static_cast<int>(count);
   Eigen::MatrixXd points(d, n);
   if (options.layout == "grid") {
     for (int k = 0; k < n; ++k) {

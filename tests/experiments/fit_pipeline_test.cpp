@@ -256,6 +256,13 @@ TEST(FitConfigTest, BadKeysAndValuesAreNamed) {
   expect_error("det_floor", "0", "key 'det_floor'");
   expect_error("steps_rule", "auto", "key 'steps_rule'");
   expect_error("certify", "maybe", "key 'certify'");
+  expect_error("demos_smoothing_window", "4", "key 'demos_smoothing_window'");
+  expect_error("demos_smoothing_window", "-1", "key 'demos_smoothing_window'");
+  expect_error("demos_velocities", "guess", "key 'demos_velocities'");
+  expect_error("demos_goal", "1,x", "key 'demos_goal'");
+  expect_error("demos_goal", "", "key 'demos_goal'");
+  expect_error("demos_goal_tolerance", "-0.1", "key 'demos_goal_tolerance'");
+  expect_error("demos_normalisation", "minmax", "key 'demos_normalisation'");
   config.solver = "ridge";
   EXPECT_THROW(config.Validate(), InputError);  // ridge needs euler, 1 step, latent
 }
@@ -277,6 +284,9 @@ TEST(FitConfigTest, EveryKeySetsItsOwnValueAndNoOther) {
       {"barrier_schedule", "from_start"}, {"barrier_weight", "5"}, {"batch_blocks", "3"},
       {"certify", "false"}, {"certify_resolution", "11"}, {"collocation", "random"},
       {"collocation_box_scale", "2"}, {"collocation_points", "9"}, {"data", "some/folder"},
+      {"demos", "my/demos.csv"}, {"demos_goal", "1.5,-2"}, {"demos_goal_tolerance", "0.25"},
+      {"demos_normalisation", "uniform"}, {"demos_smoothing_window", "7"},
+      {"demos_velocities", "differences"},
       {"dense_linear_algebra", "eigen"}, {"det_floor", "0.5"}, {"epochs", "7"},
       {"features", "30"}, {"field", "mlp"}, {"goal_weight", "4"},
       {"holdout", "leave_one_out"}, {"horizon", "1.5"}, {"igk_margin", "0.25"},
@@ -299,6 +309,7 @@ TEST(FitConfigTest, EveryKeySetsItsOwnValueAndNoOther) {
     // Keys whose default follows another key's value.
     const std::map<std::string, std::set<std::string>> follows = {
         {"field", {"tikhonov", "features", "trajectory_weight", "learn_a"}},
+        {"demos", {"shape"}},
         {"solver", {"trajectory_weight", "learn_a"}},
         {"loss", {"trajectory_weight", "learn_a"}},
         {"trajectory_weight", {"learn_a"}}};
