@@ -6,6 +6,8 @@ endif()
 set(DIFFEOFLOW_FUZZ_TARGETS
   fuzz_mat_file=diffeoflow::problems
   fuzz_model_file=diffeoflow::problems
+  fuzz_demonstration_csv=diffeoflow::problems
+  fuzz_demonstration_npz=diffeoflow::problems
   fuzz_fit_config=diffeoflow::experiments
   fuzz_study_file=diffeoflow::experiments
   fuzz_point_file=diffeoflow::experiments)

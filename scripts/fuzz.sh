@@ -15,7 +15,8 @@ cd "$(dirname "$0")/.."
 seconds=${1:-300}
 shift || true
 targets=("$@")
-[ ${#targets[@]} -gt 0 ] || targets=(fuzz_mat_file fuzz_model_file fuzz_fit_config fuzz_study_file fuzz_point_file)
+[ ${#targets[@]} -gt 0 ] || targets=(fuzz_mat_file fuzz_model_file fuzz_fit_config fuzz_study_file fuzz_point_file
+  fuzz_demonstration_csv fuzz_demonstration_npz)
 data=${DIFFEOFLOW_TEST_DATA:-$(pwd)/../shared/lasa}
 build=build/fuzz
 
@@ -25,11 +26,32 @@ cmake --build --preset fuzz -j2 --target "${targets[@]}"
 corpus=$build/corpus
 rm -rf "$corpus"
 mkdir -p "$corpus"/{fuzz_mat_file,fuzz_model_file,fuzz_fit_config,fuzz_study_file,fuzz_point_file}
+mkdir -p "$corpus"/{fuzz_demonstration_csv,fuzz_demonstration_npz}
 cp "$data"/*.mat "$corpus/fuzz_mat_file/"
 cp experiments/configs/*.toml "$corpus/fuzz_study_file/"
 cp experiments/configs/*.toml "$corpus/fuzz_fit_config/"
 points=(results/*/points/*.json)
 cp "${points[@]:0:200}" "$corpus/fuzz_point_file/"
+# Demonstration files: the synthetic 3-D warp as CSV, and the same rows as
+# the .npz np.savez writes (Python's zipfile, as NumPy uses it; no NumPy).
+python3 scripts/own_data_example.py warp "$corpus/fuzz_demonstration_csv/warp3d.csv"
+python3 - "$corpus/fuzz_demonstration_csv/warp3d.csv" "$corpus/fuzz_demonstration_npz" <<'PY'
+import csv, struct, sys, zipfile
+rows = list(csv.DictReader(open(sys.argv[1])))[:300]
+def npy(descr, shape, values, fmt):
+    header = "{'descr': '%s', 'fortran_order': False, 'shape': (%s), }" % (
+        descr, ", ".join(map(str, shape)) + ("," if len(shape) == 1 else ""))
+    header += " " * (63 - (10 + len(header)) % 64) + "\n"
+    return b"\x93NUMPY\x01\x00" + struct.pack("<H", len(header)) + header.encode() + struct.pack("<%d%s" % (len(values), fmt), *values)
+arrays = {"demo": npy("<i8", [len(rows)], [int(r["demo"]) for r in rows], "q"),
+          "t": npy("<f8", [len(rows)], [float(r["t"]) for r in rows], "d"),
+          "x": npy("<f8", [len(rows), 3], [float(r[c]) for r in rows for c in ("x1", "x2", "x3")], "d")}
+for name, method in (("stored", zipfile.ZIP_STORED), ("deflated", zipfile.ZIP_DEFLATED)):
+    with zipfile.ZipFile("%s/warp3d_%s.npz" % (sys.argv[2], name), "w", compression=method, allowZip64=True) as z:
+        for key, data in arrays.items():
+            with z.open(key + ".npy", "w", force_zip64=True) as f:
+                f.write(data)
+PY
 # Model files of each field type, fitted by the release build when there is
 # one (the fuzz build's program is slow under the sanitizers).
 cli=build/release/experiments/diffeoflow
