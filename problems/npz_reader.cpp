@@ -347,6 +347,10 @@ NpyArray ReadNpy(const std::string& bytes, const std::string& where) {
     throw InputError(where + ": " + std::to_string(available) + " data bytes, but the shape needs " +
                      (count > available ? std::string("more") : std::to_string(count * type.itemsize)));
   }
+  if (count > kMaxNpyElements) {
+    throw InputError(where + ": " + std::to_string(count) + " values, more than the limit of " +
+                     std::to_string(kMaxNpyElements));
+  }
   array.values.resize(static_cast<std::size_t>(count));
   const char* data = bytes.data() + header_start + header_length;
   if (!fortran || array.shape.size() < 2) {

@@ -35,6 +35,9 @@ namespace diffeoflow {
 inline constexpr int kMaxNpzMembers = 64;
 inline constexpr std::uint64_t kMaxNpzInflatedBytes = 256ull * 1024 * 1024;  // all members together
 inline constexpr int kMaxNpyDims = 8;
+// Values per array once converted to double (8 bytes each, whatever the
+// dtype): above 1e6 samples of 16 coordinates with their velocities.
+inline constexpr std::uint64_t kMaxNpyElements = 32ull * 1024 * 1024;
 
 struct NpyArray {
   std::vector<std::int64_t> shape;

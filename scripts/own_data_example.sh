@@ -43,4 +43,4 @@ if [[ -n "${DATA:-}" ]]; then
 else
   echo "DATA not set: the LASA lift (b) is skipped"
 fi
-echo "code version: $(git -C "$here/.." describe --always --dirty)"
+echo "program: $("$bin" --version) (the code version every model file records); checkout: $(git -C "$here/.." describe --always --dirty)"

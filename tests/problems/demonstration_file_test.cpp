@@ -448,6 +448,11 @@ TEST(DemonstrationNpzTest, EachBadArchiveIsOneLineNamingTheFileAndTheProblem) {
   const size_t end = many.rfind("PK\x05\x06");
   many[end + 10] = static_cast<char>(kMaxNpzMembers + 1);
   cases.push_back({many, {"members", "limit"}});
+  // More values than the cap, as one-byte integers: refused before the
+  // conversion to double allocates 8 bytes each.
+  const long long n = static_cast<long long>(kMaxNpyElements) + 1;
+  cases.push_back({with({{"demo.npy", NpyHeader("|u1", {n}) + std::string(static_cast<size_t>(n), '\0')}}),
+                   {"member 'demo.npy'", "values", "limit"}});
   for (size_t i = 0; i < cases.size(); ++i) {
     EXPECT_TRUE(Mentions(ErrorOf([&] { parse(cases[i].bytes); }), cases[i].parts)) << "case " << i;
   }
