@@ -107,8 +107,9 @@ std::string UtcTimestamp() {
   return text;
 }
 
-std::string DataSha256(const std::string& source) {
-  return source == "embedded" ? "embedded" : Sha256OfFile(source);
+std::string DataSha256(const DemonstrationSet& set) {
+  if (!set.data_sha256.empty()) return set.data_sha256;
+  return set.source == "embedded" ? "embedded" : Sha256OfFile(set.source);
 }
 
 void RecordRun(nlohmann::json* out) {

@@ -4,6 +4,8 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
+#include "problems/demonstrations.hpp"
+
 namespace diffeoflow {
 
 // The git description of the source tree when the binary was built (e.g.
@@ -21,9 +23,10 @@ nlohmann::json MachineDescription();
 // UTC, ISO 8601 ("2026-12-13T10:02:40Z").
 std::string UtcTimestamp();
 
-// The identity of a demonstration source: its file's SHA-256, or
-// "embedded" for the built-in synthetic data.
-std::string DataSha256(const std::string& source);
+// The identity of a demonstration set's data: set.data_sha256 when given,
+// else its source file's SHA-256, or "embedded" for the built-in synthetic
+// data.
+std::string DataSha256(const DemonstrationSet& set);
 
 // Adds what every written result records about its run: "code_version",
 // "machine" and "created".

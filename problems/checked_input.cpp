@@ -16,7 +16,11 @@ namespace diffeoflow {
 namespace {
 
 std::string Range(long long min, long long max) {
-  return "[" + std::to_string(min) + ", " + std::to_string(max) + "]";
+  std::string range = "[";
+  range += std::to_string(min);
+  range += ", ";
+  range += std::to_string(max);
+  return range + "]";
 }
 
 std::string_view WithoutPlus(std::string_view text) {

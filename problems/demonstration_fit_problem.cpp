@@ -150,7 +150,7 @@ int DemonstrationFitProblem::BlockSize(int block) const {
 
 std::string DemonstrationFitProblem::BlockName(int block) const {
   const Block& b = blocks_[block];
-  const std::string index = "[" + std::to_string(block) + "]";
+  const std::string index = std::string("[").append(std::to_string(block)).append("]");
   switch (b.kind) {
     case BlockKind::kData: return ToString(options_.loss) + index;
     case BlockKind::kTrajectory: return "trajectory" + index;

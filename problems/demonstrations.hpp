@@ -29,6 +29,10 @@ struct Normalisation {
 struct DemonstrationSet {
   std::string shape;        // e.g. "Angle", "synthetic"
   std::string source;       // the file read, or "embedded" for synthetic data
+  // The data's identity when it was not read from the file `source` (arrays
+  // handed over in memory): the SHA-256 of the bytes parsed. Empty: the
+  // file's, computed when it is recorded.
+  std::string data_sha256;
   bool multi_pattern = false;
   double dt = 0.0;          // sampling step shared by every demo (t_j = j dt)
   std::vector<Demonstration> demos;

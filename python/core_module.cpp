@@ -18,6 +18,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
@@ -31,6 +32,7 @@
 #include "experiments/provenance.hpp"
 #include "integrators/errors.hpp"
 #include "integrators/parallel_for.hpp"
+#include "problems/demonstration_file.hpp"
 #include "problems/learned_system.hpp"
 #include "problems/model.hpp"
 #include "problems/shape_catalog.hpp"
@@ -201,15 +203,33 @@ class PyModel {
   std::vector<std::unique_ptr<LearnedSystem>> systems_;
 };
 
+// The label of demonstrations handed over as arrays: their source, and the
+// `demos` key the model's provenance records (so that eval asks for a file).
+constexpr const char* kArraysSource = "<arrays>";
+
 // A fit from key/value text pairs, through the same key table as the
-// command line and TOML files. `progress` (or None) is called with a dict
+// command line and TOML files; with demos_csv, of those demonstrations (the
+// CSV layout of a demonstration file, parsed and preprocessed as one is,
+// identified by its SHA-256) instead of a shape. `progress` (or None) is called with a dict
 // per stage and solver iteration; returning False stops the fit (FitStopped).
 // A KeyboardInterrupt stops it at the next iteration or stage and is
 // re-raised.
-std::unique_ptr<PyModel> Fit(const std::map<std::string, std::string>& keys, bool allow_unstable,
+std::unique_ptr<PyModel> Fit(const std::map<std::string, std::string>& keys,
+                             const std::optional<std::string>& demos_csv, bool allow_unstable,
                              const py::object& progress) {
   FitConfig config;
   for (const auto& [key, value] : keys) config.SetKey(key, value);
+  std::optional<DemonstrationSet> demos;
+  if (demos_csv) {
+    if (!config.demos.empty()) {
+      throw InputError("give the demonstrations as arrays or as the key 'demos' (a file), not both");
+    }
+    config.SetKey("demos", kArraysSource);
+    config.Validate();
+    demos = PreprocessDemonstrations(ParseDemonstrationCsv(*demos_csv, kArraysSource), config.demos_options,
+                                     "demos", kArraysSource);
+    demos->data_sha256 = Sha256(*demos_csv);
+  }
   std::exception_ptr python_error;
   const FitObserver observer = [&](const FitProgress& report) {
     py::gil_scoped_acquire acquire;
@@ -231,7 +251,7 @@ std::unique_ptr<PyModel> Fit(const std::map<std::string, std::string>& keys, boo
   FitOutcome outcome;
   try {
     py::gil_scoped_release release;
-    outcome = RunFit(config, observer);
+    outcome = demos ? RunFit(config, std::move(*demos), observer) : RunFit(config, observer);
   } catch (const FitStopped&) {
     if (python_error) std::rethrow_exception(python_error);
     throw;
@@ -345,7 +365,7 @@ PYBIND11_MODULE(_core, module) {
       .def("certify", &PyModel::Certify, py::arg("options"))
       .def("save", &PyModel::Save, py::arg("path"));
 
-  module.def("fit", &Fit, py::arg("keys"), py::arg("allow_unstable") = false,
+  module.def("fit", &Fit, py::arg("keys"), py::arg("demos_csv") = py::none(), py::arg("allow_unstable") = false,
              py::arg("progress") = py::none());
   module.def("fit_keys", &FitConfig::Keys);
   module.def("load_shape", [](const std::string& name, std::optional<std::string> data_dir) {

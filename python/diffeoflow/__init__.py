@@ -17,8 +17,8 @@ shapes, the normalised coordinates the demonstrations are fitted in).
 """
 from ._core import FitStopped, InputError, NumericalError, code_version
 from .model import Certificate, Model, fit, fit_keys, load
-from . import lasa, metrics, sweep
+from . import demos, lasa, metrics, sweep
 
 __version__ = "0.1.0"
-__all__ = ["Certificate", "FitStopped", "InputError", "Model", "NumericalError", "code_version", "fit",
-           "fit_keys", "lasa", "load", "metrics", "sweep"]
+__all__ = ["Certificate", "FitStopped", "InputError", "Model", "NumericalError", "code_version", "demos",
+           "fit", "fit_keys", "lasa", "load", "metrics", "sweep"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import warnings
 from typing import Any, Callable, Optional
 
@@ -58,6 +59,7 @@ class Model:
 
     def __init__(self, core: _core.Model):
         self._core = core
+        self._units = None  # (min, max - min), read on first use
 
     @property
     def dim(self) -> int:
@@ -88,6 +90,31 @@ class Model:
     def velocity(self, x, threads: Optional[int] = None) -> np.ndarray:
         """f(x). Raises NumericalError where J_d(x) is singular (the map folds)."""
         return self._core.velocity(x, threads)
+
+    def _scale(self):
+        if self._units is None:
+            normalisation = self.to_dict()["normalisation"]
+            low, high = np.asarray(normalisation["min"], float), np.asarray(normalisation["max"], float)
+            self._units = (low, high - low)
+        return self._units
+
+    def to_model_units(self, x_data) -> np.ndarray:
+        """Points in data units (your file's; for LASA the dataset's, shifted so
+        the goal is the origin) in the model's normalised coordinates:
+        x = (x_data - min) / (max - min) - 0.5."""
+        low, span = self._scale()
+        return (np.asarray(x_data, dtype=float) - low) / span - 0.5
+
+    def to_data_units(self, x) -> np.ndarray:
+        """The inverse of to_model_units."""
+        low, span = self._scale()
+        return (np.asarray(x, dtype=float) + 0.5) * span + low
+
+    def velocity_in_data_units(self, x_data, threads: Optional[int] = None) -> np.ndarray:
+        """f at points in data units, in data units per time unit (the chain
+        rule through the normalisation: xdot_data = xdot (max - min))."""
+        _, span = self._scale()
+        return self.velocity(self.to_model_units(x_data), threads) * span
 
     def latent(self, x, threads: Optional[int] = None) -> np.ndarray:
         """z = d(x), the latent coordinates."""
@@ -168,12 +195,16 @@ def _key_text(key: str, value: Any) -> str:
     raise _core.InputError(f"key '{key}': unsupported value {value!r} of type {type(value).__name__}")
 
 
-def fit(shape: Optional[str] = None, data_dir=None, allow_unstable: bool = False,
+def fit(shape: Optional[str] = None, demos=None, data_dir=None, allow_unstable: bool = False,
         progress: Optional[Callable[[dict], Optional[bool]]] = None, **keys) -> Model:
     """Fits a model, as `diffeoflow fit` does with the same keys.
 
     shape: a LASA shape name or "synthetic"; data_dir: the LASA folder (else
-    $DIFFEOFLOW_DATA). Raises NumericalError when the solver fails, or when
+    $DIFFEOFLOW_DATA). Or demos: your own demonstrations, a list of arrays
+    (diffeoflow.demos: (t, x) or (t, x, xdot) pairs, dicts, or objects with t
+    and x), or the name of a CSV or .npz file (the key `demos`), preprocessed
+    by the demos_* keys; the model then works in the normalised units its
+    normalisation records. Raises NumericalError when the solver fails, or when
     the certificate is violated unless allow_unstable is true (the command
     line's --allow-unstable).
 
@@ -188,4 +219,10 @@ def fit(shape: Optional[str] = None, data_dir=None, allow_unstable: bool = False
         texts["shape"] = str(shape)
     if data_dir is not None:
         texts["data"] = str(data_dir)
-    return Model(_core.fit(texts, bool(allow_unstable), progress))
+    demos_csv = None
+    if isinstance(demos, (str, os.PathLike)):
+        texts["demos"] = os.fspath(demos)
+    elif demos is not None:
+        from . import demos as demonstrations
+        demos_csv = demonstrations.to_csv(demos)
+    return Model(_core.fit(texts, demos_csv, bool(allow_unstable), progress))

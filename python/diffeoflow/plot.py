@@ -232,15 +232,16 @@ class ModelFigureOptions:
 
 
 def read_rollouts_csv(path) -> List[np.ndarray]:
-    """The rollouts `diffeoflow eval --rollouts` writes (demo,index,t,x1,x2):
-    one (n, 2) array per demo, in demo order."""
+    """The rollouts `diffeoflow eval --rollouts` writes (demo,index,t,x1,x2),
+    or demonstrations as `diffeoflow data --csv` writes them (the same with
+    xdot1,xdot2 after): one (n, 2) array of positions per demo, in demo order."""
     path = os.fspath(path)
     paths: Dict[int, List] = {}
     try:
         with open(path, newline="", encoding="utf-8") as handle:
             reader = csv.reader(handle)
             header = next(reader, None)
-            if header != ["demo", "index", "t", "x1", "x2"]:
+            if header not in (["demo", "index", "t", "x1", "x2"], ["demo", "index", "t", "x1", "x2", "xdot1", "xdot2"]):
                 raise PlotError(f"{path}: not a two-dimensional rollouts CSV (header demo,index,t,x1,x2)")
             for line, row in enumerate(reader, start=2):
                 try:
@@ -760,6 +761,14 @@ def study_figures(sweep_dir, out_dir=None, method_keys: Optional[Sequence[str]] 
             if not os.path.isfile(model_path):
                 report.missing_models.append(where + model_path + " not found")
                 continue
+            # A point fitted to your own file: the study names no shape to load,
+            # and no path stored in a point file is read.
+            demos_file = result.get("config", {}).get("demos") if isinstance(result.get("config"), dict) else None
+            if isinstance(demos_file, str) and demos_file:
+                report.notes.append("trajectories not written: the points were fitted to a demonstration file "
+                                    "(draw them with eval --demos FILE --plot)")
+                drawable = False
+                break
             if demos is None:
                 try:
                     demos = lasa.load(shapes[s], data_dir)
@@ -894,6 +903,8 @@ def _parser() -> argparse.ArgumentParser:
     model.add_argument("model", help="model file written by `diffeoflow fit`")
     model.add_argument("--rollouts", required=True, help="`diffeoflow eval --rollouts` CSV")
     model.add_argument("--out", required=True, help="figure file (.svg or .png)")
+    model.add_argument("--demos", help="the demonstrations as `diffeoflow data --csv` writes them (as "
+                       "`diffeoflow eval --plot` passes them) [default: the model's LASA shape from --data]")
     model.add_argument("--data", help="LASA data folder [default: DIFFEOFLOW_DATA, then data/lasa]")
     model.add_argument("--note", default="", help="a line under the title (e.g. the verdict)")
     study = commands.add_parser("study", help="the figures of a finished sweep (as `diffeoflow figures`)")
@@ -926,7 +937,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             from .model import load
             model = load(args.model)
             rollouts = read_rollouts_csv(args.rollouts)
-            demos = lasa.load(model.shape, args.data)
+            if args.demos and args.data:
+                raise PlotError("give --demos (a CSV of the demonstrations) or --data (a LASA folder), not both")
+            demos = read_rollouts_csv(args.demos) if args.demos else lasa.load(model.shape, args.data)
             model_figure(model, demos, rollouts, args.out, ModelFigureOptions(note=args.note))
         else:
             report = study_figures(args.dir, args.out_dir, args.methods, args.data, args.format,

@@ -9,8 +9,13 @@ import pytest
 import diffeoflow
 
 # Small enough for a unit test: m = 100 RFF features, l = 10, 10 LM
-# iterations, an 11 x 11 certificate grid.
-SMALL_KEYS = dict(features=100, width=10.0, iterations=10, threads=2, certify_resolution=11)
+# iterations, an 11 x 11 certificate grid. LM's dense algebra in Eigen: with
+# OpenBLAS's LAPACK (the default where it is the system BLAS) the last digits
+# of a fit depend on the process it runs in (OpenBLAS's code paths follow
+# its buffers' addresses), so a fit in pytest and one in the command line
+# agree only to rounding; Eigen's are the same bit for bit.
+SMALL_KEYS = dict(features=100, width=10.0, iterations=10, threads=2, certify_resolution=11,
+                  dense_linear_algebra="eigen")
 
 
 def cli() -> str:

@@ -1,11 +1,12 @@
 import json
 import os
+import subprocess
 
 import numpy as np
 import pytest
 
 import diffeoflow
-from conftest import SMALL_KEYS
+from conftest import SMALL_KEYS, cli
 
 
 def test_the_python_fit_is_the_command_line_fit(synthetic_model, cli_model_path, points):
@@ -15,6 +16,19 @@ def test_the_python_fit_is_the_command_line_fit(synthetic_model, cli_model_path,
         assert ours[part] == theirs[part], part
     assert ours["provenance"]["config"] == theirs["provenance"]["config"]
     np.testing.assert_array_equal(synthetic_model.velocity(points), cli_model.velocity(points))
+
+
+def test_with_lapack_the_python_and_command_line_fits_agree_to_rounding(tmp_path, points):
+    keys = dict(SMALL_KEYS, dense_linear_algebra="lapack")
+    ours = diffeoflow.fit(shape="synthetic", **keys)
+    out = tmp_path / "lapack.json"
+    args = [cli(), "fit", "--shape", "synthetic", "--out", str(out)]
+    for key, value in keys.items():
+        args += ["--" + key.replace("_", "-"), str(value)]
+    subprocess.run(args, check=True, capture_output=True, text=True)
+    # 10 LM iterations from the same start; each solve's rounding differs.
+    np.testing.assert_allclose(ours.velocity(points), diffeoflow.load(out).velocity(points), rtol=1e-9,
+                               atol=1e-12)
 
 
 def test_velocity_is_the_natural_gradient_system(synthetic_model, points):

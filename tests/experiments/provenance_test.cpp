@@ -62,8 +62,14 @@ TEST(ProvenanceTest, FileHashesAreTheHashOfTheBytes) {
   const std::string bytes = std::string("abc\0def", 7) + std::string(100, 'x');
   std::ofstream(path, std::ios::binary) << bytes;
   EXPECT_EQ(Sha256OfFile(path), Sha256(bytes));
-  EXPECT_EQ(DataSha256(path), Sha256(bytes));
-  EXPECT_EQ(DataSha256("embedded"), "embedded");
+  DemonstrationSet set;
+  set.source = path;
+  EXPECT_EQ(DataSha256(set), Sha256(bytes));
+  set.data_sha256 = "given";  // data handed over in memory: its own hash, not a file's
+  EXPECT_EQ(DataSha256(set), "given");
+  set.source = "embedded";
+  set.data_sha256.clear();
+  EXPECT_EQ(DataSha256(set), "embedded");
   std::remove(path.c_str());
   EXPECT_THROW(Sha256OfFile(path), InputError);
 }
