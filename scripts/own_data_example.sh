@@ -18,10 +18,12 @@ trap 'rm -rf "$tmp"' EXIT
 
 run() {
   local name=$1 csv=$2
-  echo "== $name ($csv)"
-  # The plain fit: every key at its default. A violated fit writes no model
-  # and exits 1; the log keeps what it printed either way.
-  if /usr/bin/time -f "fit wall %e s, max RSS %M kB" "$bin" fit --demos "$csv" --out "$out/$name.json" \
+  shift 2
+  echo "== $name ($csv) $*"
+  # The plain fit: every solver key at its default (the arguments after the
+  # file are data keys). A violated fit writes no model and exits 1; the log
+  # keeps what it printed either way.
+  if /usr/bin/time -f "fit wall %e s, max RSS %M kB" "$bin" fit --demos "$csv" "$@" --out "$out/$name.json" \
       >"$out/$name.fit.log" 2>&1; then
     grep -E "^fit:|^certified|^checked|^violated|model written|fit wall" "$out/$name.fit.log"
   else
@@ -39,7 +41,10 @@ run warp3d "$tmp/warp3d.csv"
 if [[ -n "${DATA:-}" ]]; then
   "$bin" data --data "$DATA" --shape Angle --csv "$tmp/angle2d.csv" >/dev/null
   python3 "$here/own_data_example.py" lift "$tmp/angle2d.csv" "$tmp/angle3d.csv"
-  run angle3d "$tmp/angle3d.csv"
+  # Its three coordinates share a unit and x3 spans under half of x1's
+  # range: one scale for all keeps the shape (per coordinate stretches x3;
+  # results/own_data/README.md has that fit too).
+  run angle3d "$tmp/angle3d.csv" --demos-normalisation uniform
 else
   echo "DATA not set: the LASA lift (b) is skipped"
 fi
