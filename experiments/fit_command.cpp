@@ -1,7 +1,9 @@
 // diffeoflow fit: one fit, written as a self-contained model file.
+#include <charconv>
 #include <iostream>
 #include <map>
 #include <memory>
+#include <system_error>
 
 #include "experiments/atomic_file.hpp"
 #include "experiments/commands.hpp"
@@ -22,6 +24,38 @@ std::string FlagName(const std::string& key) {
   std::string flag = key;
   for (char& c : flag) c = c == '_' ? '-' : c;
   return "--" + flag;
+}
+
+// A number as people write it (1e-09, 0.01); other text as it is.
+std::string ReadableValue(const std::string& text) {
+  double value = 0.0;
+  const char* end = text.data() + text.size();
+  const auto [stop, error] = std::from_chars(text.data(), end, value);
+  if (error != std::errc() || stop != end || text.find_first_of(".eE") == std::string::npos) return text;
+  return FormatShortest(value);
+}
+
+std::string MarkdownCell(const std::string& text) {
+  std::string cell;
+  for (char c : text) {
+    if (c == '|') cell += '\\';
+    cell += c;
+  }
+  return cell;
+}
+
+// The README's key list: every key, its type, its default (empty for none)
+// and its meaning, in the key table's order.
+std::string FitKeyTable() {
+  const auto defaults = FitConfig().ToMap();
+  std::string table = "| key | type | default | meaning |\n|---|---|---|---|\n";
+  for (const auto& key : FitConfig::Keys()) {
+    const std::string value = ReadableValue(defaults.at(key));
+    table.append("| `").append(key).append("` | ").append(MarkdownCell(FitConfig::KeyType(key))).append(" | ");
+    if (!value.empty()) table.append("`").append(value).append("`");
+    table.append(" | ").append(MarkdownCell(FitConfig::KeyHelp(key))).append(" |\n");
+  }
+  return table;
 }
 
 void RunFitCommand(const FitCommandState& state, CLI::App& command) {
@@ -87,83 +121,19 @@ void AddFitCommand(CLI::App& app) {
   command->add_option("--out", state->out_path, "model file to write (JSON)")->required();
   command->add_flag("--allow-unstable", state->allow_unstable,
                     "write the model even when its certificate is violated");
-  const FitConfig defaults;
-  const auto values = defaults.ToMap();
-  const std::map<std::string, std::string> help = {
-      {"shape", "LASA shape name, or synthetic (leave unset with demos)"},
-      {"data", "folder with the LASA .mat files"},
-      {"demos",
-       "your own demonstrations, read instead of a shape: CSV (demo,t,x1..xd[,xdot1..xdotd]) or "
-       "NumPy .npz (arrays demo, t, x[, xdot])"},
-      {"demos_smoothing_window",
-       "demos: Savitzky-Golay window (odd, order 3) on the positions; 0: no smoothing"},
-      {"demos_velocities",
-       "demos: auto (the file's xdot when present, else forward differences) | file | differences"},
-      {"demos_goal",
-       "demos: the goal in the file's units (d numbers, comma separated), or auto (the mean of "
-       "the demos' last points)"},
-      {"demos_goal_tolerance",
-       "demos: largest distance of a demo's last point from the goal (normalised units)"},
-      {"demos_normalisation",
-       "demos: per_coordinate (each coordinate to [-0.5, 0.5]) | uniform (one scale for all)"},
-      {"field", "rff | igk | mlp"},
-      {"features", "number of features m (igk: rounded to a full grid; unset: 300 for rff, 900 for igk)"},
-      {"width", "kernel width l"},
-      {"rff_frequencies", "kernel-exp-minus-l (alpha ~ N(0, 2 l I)) | seed-document (N(0, l I))"},
-      {"igk_margin", "IGK grid margin, fraction of the data box"},
-      {"mlp_hidden", "MLP hidden layer sizes, comma separated"},
-      {"integrator", "euler | rk4 | cvodes"},
-      {"steps", "fixed steps K (euler, rk4)"},
-      {"horizon", "flow time T"},
-      {"rtol", "CVODES relative tolerance"},
-      {"atol", "CVODES absolute tolerance"},
-      {"loss", "velocity | latent | trajectory"},
-      {"learn_a", "learn the latent matrix A = L L^T + eps I (true | false; unset: true with a trajectory term)"},
-      {"trajectory_weight",
-       "weight of the trajectory loss added to the velocity or latent loss (0: none; unset: 1 for "
-       "rff + lm + velocity, else 0)"},
-      {"goal_weight",
-       "extra weight of each demo's last sample in the trajectory loss (its rollout's end)"},
-      {"holdout",
-       "none | leave_one_out (also fit without each demo in turn and score its rollout)"},
-      {"tikhonov", "Tikhonov regularisation weight on |theta|^2 / 2 (igk: 1 unless set)"},
-      {"collocation", "collocation point layout on the enlarged box: grid | random"},
-      {"collocation_points", "collocation points per coordinate"},
-      {"collocation_box_scale", "collocation box: the data box scaled by this about its centre"},
-      {"smoothness_weight", "weight of |DV|^2 at the collocation points (relative to the data)"},
-      {"value_weight", "weight of |V|^2 at the collocation points (relative to the data)"},
-      {"barrier_weight", "weight of the det J barrier at the collocation points (lm, adam)"},
-      {"det_floor", "the barrier keeps det J above this"},
-      {"barrier_schedule",
-       "on_demand (the barrier joins only when the unconstrained fit fails the check) | "
-       "from_start"},
-      {"barrier_rounds",
-       "refinement rounds: while det J <= 0 on the check grid or a rollout fails, add the "
-       "check points below det_floor and the failed rollouts' ends to the barrier and refit"},
-      {"barrier_check_points", "refinement check grid points per coordinate (collocation box)"},
-      {"steps_rule", "fixed (K = steps) | bound (smallest K the analytic step bound certifies)"},
-      {"max_steps", "largest K the bound rule may choose"},
-      {"certify", "certify the fitted model (true | false)"},
-      {"certify_resolution", "certificate grid points per coordinate"},
-      {"solver", "ridge | lm | adam"},
-      {"warm_start", "ridge | none | a model file"},
-      {"ridge_lambda", "ridge regularisation weight"},
-      {"iterations", "LM iterations"},
-      {"linear_solver", "LM linear solver: dense_qr | dense_normal_cholesky | sparse_normal_cholesky | cgnr"},
-      {"initial_trust_region_radius",
-       "LM's first trust-region radius (1 / mu_0); too large and the first steps are rejected"},
-      {"dense_linear_algebra",
-       "LM dense factorisations: auto (lapack with OpenBLAS, else eigen) | eigen (Ceres's own) | "
-       "lapack (the system's LAPACK/BLAS)"},
-      {"epochs", "Adam epochs"},
-      {"learning_rate", "Adam learning rate"},
-      {"batch_blocks", "Adam minibatch size in residual blocks (0: full batch)"},
-      {"seed", "random seed (features, initialisation, shuffling)"},
-      {"threads", "threads"},
-  };
+  command->add_flag_callback(
+      "--list-keys",
+      [] {
+        std::cout << FitKeyTable();
+        throw CLI::Success();
+      },
+      "print every key (type, default, meaning) as the README's Markdown table, and exit");
+  const auto defaults = FitConfig().ToMap();
   for (const auto& key : FitConfig::Keys()) {
+    const std::string value = ReadableValue(defaults.at(key));
     command->add_option(FlagName(key), state->flags[key],
-                        help.at(key) + " [default: " + values.at(key) + "]");
+                        value.empty() ? FitConfig::KeyHelp(key) : FitConfig::KeyHelp(key) + " [default: " + value + "]")
+        ->type_name(FitConfig::KeyType(key));
   }
   command->callback([state, command] { RunFitCommand(*state, *command); });
 }

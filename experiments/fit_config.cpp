@@ -114,155 +114,230 @@ std::string FormatGoal(const std::optional<Eigen::VectorXd>& goal) {
   return text;
 }
 
+// One key: its value's type as --help and the key list show it, what it
+// means, and how it is set from text and read back as text. The typed
+// builders below keep a key's range or choices in one place, for the check
+// and for the help alike.
 struct KeyHandler {
+  std::string type;
+  std::string help;
   std::function<void(FitConfig&, const std::string&, const std::string&)> set;
   std::function<std::string(const FitConfig&)> get;
 };
 
+using C = FitConfig;
+using S = const std::string&;
+
+// `access` is a generic lambda returning a reference to the key's member,
+// so that one accessor serves the setter (FitConfig&) and the getter
+// (const FitConfig&).
+template <typename Access>
+KeyHandler IntKey(Access access, int min, int max, std::string help) {
+  return {"INT in [" + std::to_string(min) + ", " + std::to_string(max) + "]", std::move(help),
+          [=](C& c, S k, S v) { access(c) = ParseInt(k, v, min, max); },
+          [=](const C& c) { return std::to_string(access(c)); }};
+}
+
+// A real >= min (> min when strict), <= max when max is finite.
+template <typename Access>
+KeyHandler RealKey(Access access, double min, bool strict, std::string help,
+                   double max = std::numeric_limits<double>::max()) {
+  std::string type = strict ? "REAL > " : "REAL >= ";
+  type += FormatShortest(min);
+  if (max < std::numeric_limits<double>::max()) type.append(", <= ").append(FormatShortest(max));
+  return {type, std::move(help), [=](C& c, S k, S v) { access(c) = ParseReal(k, v, min, strict, max); },
+          [=](const C& c) { return FormatReal(access(c)); }};
+}
+
+template <typename Access>
+KeyHandler ChoiceKey(Access access, std::vector<std::string> choices, std::string help) {
+  std::string type;
+  for (const auto& choice : choices) {
+    if (!type.empty()) type += '|';
+    type += choice;
+  }
+  return {type, std::move(help), [=](C& c, S k, S v) { access(c) = ParseChoice(k, v, choices); },
+          [=](const C& c) { return access(c); }};
+}
+
+template <typename Access>
+KeyHandler BoolKey(Access access, std::string help) {
+  return {"true|false", std::move(help), [=](C& c, S k, S v) { access(c) = ParseBool(k, v); },
+          [=](const C& c) { return std::string(access(c) ? "true" : "false"); }};
+}
+
+template <typename Access>
+KeyHandler TextKey(Access access, std::string type, std::string help) {
+  return {std::move(type), std::move(help), [=](C& c, S, S v) { access(c) = v; },
+          [=](const C& c) { return access(c); }};
+}
+
+#define DIFFEOFLOW_MEMBER(path) [](auto& c) -> auto& { return c.path; }
+
 const std::map<std::string, KeyHandler>& Handlers() {
-  using C = FitConfig;
-  using S = const std::string&;
   static const std::map<std::string, KeyHandler> handlers = {
       // With demos the data is the file: the shape reads as empty (a sweep
       // table's shape column is then blank, the demos column names the file).
-      {"shape", {[](C& c, S, S v) { c.shape = v; },
+      {"shape", {"NAME", "LASA shape name, or synthetic (leave unset with demos)",
+                 [](C& c, S, S v) { c.shape = v; },
                  [](const C& c) { return c.demos.empty() ? c.shape : std::string(); }}},
-      {"data", {[](C& c, S, S v) { c.data_dir = v; }, [](const C& c) { return c.data_dir; }}},
-      {"demos", {[](C& c, S, S v) { c.demos = v; }, [](const C& c) { return c.demos; }}},
+      {"data", TextKey(DIFFEOFLOW_MEMBER(data_dir), "DIR", "folder with the LASA .mat files")},
+      {"demos", TextKey(DIFFEOFLOW_MEMBER(demos), "FILE",
+                        "your own demonstrations, read instead of a shape: CSV (demo,t,x1..xd[,xdot1..xdotd]) "
+                        "or NumPy .npz (arrays demo, t, x[, xdot])")},
       {"demos_smoothing_window",
-       {[](C& c, S k, S v) {
+       {"INT in [0, " + std::to_string(kMaxDemonstrationSamples) + "]",
+        "demos: Savitzky-Golay window (odd, order 3) on the positions; 0: no smoothing",
+        [](C& c, S k, S v) {
           c.demos_options.smoothing_window = ParseInt(k, v, 0, static_cast<int>(kMaxDemonstrationSamples));
           c.demos_options.Validate();
         },
         [](const C& c) { return std::to_string(c.demos_options.smoothing_window); }}},
       {"demos_velocities",
-       {[](C& c, S k, S v) { c.demos_options.velocities = ParseChoice(k, v, {"auto", "file", "differences"}); },
-        [](const C& c) { return c.demos_options.velocities; }}},
-      {"demos_goal", {[](C& c, S k, S v) { c.demos_options.goal = ParseGoal(k, v); },
-                      [](const C& c) { return FormatGoal(c.demos_options.goal); }}},
+       ChoiceKey(DIFFEOFLOW_MEMBER(demos_options.velocities), {"auto", "file", "differences"},
+                 "demos: auto (the file's xdot when present, else forward differences) | file | differences")},
+      {"demos_goal",
+       {"auto|NUMBERS",
+        "demos: the goal in the file's units (d numbers, comma separated), or auto (the mean of the demos' "
+        "last points)",
+        [](C& c, S k, S v) { c.demos_options.goal = ParseGoal(k, v); },
+        [](const C& c) { return FormatGoal(c.demos_options.goal); }}},
       {"demos_goal_tolerance",
-       {[](C& c, S k, S v) { c.demos_options.goal_tolerance = ParseReal(k, v, 0.0, false); },
-        [](const C& c) { return FormatReal(c.demos_options.goal_tolerance); }}},
+       RealKey(DIFFEOFLOW_MEMBER(demos_options.goal_tolerance), 0.0, false,
+               "demos: largest distance of a demo's last point from the goal (normalised units)")},
       {"demos_normalisation",
-       {[](C& c, S k, S v) {
-          c.demos_options.normalisation = ParseChoice(k, v, {"per_coordinate", "uniform"});
-        },
-        [](const C& c) { return c.demos_options.normalisation; }}},
-      {"field", {[](C& c, S k, S v) { c.field = ParseChoice(k, v, {"rff", "igk", "mlp"}); },
-                 [](const C& c) { return c.field; }}},
-      {"features", {[](C& c, S k, S v) { c.features = ParseInt(k, v, 1, kMaxFeatures); },
-                    [](const C& c) { return std::to_string(c.Features()); }}},
-      {"width", {[](C& c, S k, S v) { c.width = ParseReal(k, v, 0.0, true); },
-                 [](const C& c) { return FormatReal(c.width); }}},
+       ChoiceKey(DIFFEOFLOW_MEMBER(demos_options.normalisation), {"per_coordinate", "uniform"},
+                 "demos: per_coordinate (each coordinate to [-0.5, 0.5]) | uniform (one scale for all)")},
+      {"field", ChoiceKey(DIFFEOFLOW_MEMBER(field), {"rff", "igk", "mlp"},
+                           "the learned field V: random Fourier features, inducing-point Gaussian kernels, or a "
+                           "neural ODE")},
+      {"features",
+       {"INT in [1, " + std::to_string(kMaxFeatures) + "]",
+        "number of features m (igk: rounded to a full grid; unset: 300 for rff, 900 for igk)",
+        [](C& c, S k, S v) { c.features = ParseInt(k, v, 1, kMaxFeatures); },
+        [](const C& c) { return std::to_string(c.Features()); }}},
+      {"width", RealKey(DIFFEOFLOW_MEMBER(width), 0.0, true, "kernel width l")},
       {"rff_frequencies",
-       {[](C& c, S k, S v) { c.rff_frequencies = ParseChoice(k, v, {"kernel-exp-minus-l", "seed-document"}); },
-        [](const C& c) { return c.rff_frequencies; }}},
-      {"igk_margin", {[](C& c, S k, S v) { c.igk_margin = ParseReal(k, v, 0.0, false); },
-                      [](const C& c) { return FormatReal(c.igk_margin); }}},
-      {"mlp_hidden", {[](C& c, S k, S v) { c.mlp_hidden = ParseLayerList(k, v); },
-                      [](const C& c) { return JoinIntegers(c.mlp_hidden); }}},
-      {"integrator",
-       {[](C& c, S k, S v) { c.integrator = ParseChoice(k, v, {"euler", "rk4", "cvodes"}); },
-        [](const C& c) { return c.integrator; }}},
-      {"steps", {[](C& c, S k, S v) { c.steps = ParseInt(k, v, 1, kMaxSteps); },
-                 [](const C& c) { return std::to_string(c.steps); }}},
-      {"horizon", {[](C& c, S k, S v) { c.horizon = ParseReal(k, v, kMinHorizon, false, kMaxHorizon); },
-                   [](const C& c) { return FormatReal(c.horizon); }}},
-      {"rtol", {[](C& c, S k, S v) { c.rtol = ParseReal(k, v, 0.0, true); },
-                [](const C& c) { return FormatReal(c.rtol); }}},
-      {"atol", {[](C& c, S k, S v) { c.atol = ParseReal(k, v, 0.0, true); },
-                [](const C& c) { return FormatReal(c.atol); }}},
-      {"loss",
-       {[](C& c, S k, S v) { c.loss = ParseChoice(k, v, {"velocity", "latent", "trajectory"}); },
-        [](const C& c) { return c.loss; }}},
-      {"learn_a", {[](C& c, S k, S v) { c.learn_a = ParseBool(k, v); },
-                   [](const C& c) { return std::string(c.LearnA() ? "true" : "false"); }}},
+       ChoiceKey(DIFFEOFLOW_MEMBER(rff_frequencies), {"kernel-exp-minus-l", "seed-document"},
+                 "kernel-exp-minus-l (alpha ~ N(0, 2 l I)) | seed-document (N(0, l I))")},
+      {"igk_margin", RealKey(DIFFEOFLOW_MEMBER(igk_margin), 0.0, false, "IGK grid margin, fraction of the data box")},
+      {"mlp_hidden",
+       {"INT,INT,...", "MLP hidden layer sizes, comma separated",
+        [](C& c, S k, S v) { c.mlp_hidden = ParseLayerList(k, v); },
+        [](const C& c) { return JoinIntegers(c.mlp_hidden); }}},
+      {"integrator", ChoiceKey(DIFFEOFLOW_MEMBER(integrator), {"euler", "rk4", "cvodes"},
+                                "the flow's integrator: fixed-step Euler or RK4, or CVODES (adaptive)")},
+      {"steps", IntKey(DIFFEOFLOW_MEMBER(steps), 1, kMaxSteps, "fixed steps K (euler, rk4)")},
+      {"horizon", RealKey(DIFFEOFLOW_MEMBER(horizon), kMinHorizon, false, "flow time T", kMaxHorizon)},
+      {"rtol", RealKey(DIFFEOFLOW_MEMBER(rtol), 0.0, true, "CVODES relative tolerance")},
+      {"atol", RealKey(DIFFEOFLOW_MEMBER(atol), 0.0, true, "CVODES absolute tolerance")},
+      {"loss", ChoiceKey(DIFFEOFLOW_MEMBER(loss), {"velocity", "latent", "trajectory"},
+                          "the data loss: f against the demos' velocities, the latent system's velocities, or "
+                          "rollouts against the demos")},
+      {"learn_a",
+       {"true|false", "learn the latent matrix A = L L^T + eps I (unset: true with a trajectory term)",
+        [](C& c, S k, S v) { c.learn_a = ParseBool(k, v); },
+        [](const C& c) { return std::string(c.LearnA() ? "true" : "false"); }}},
       {"trajectory_weight",
-       {[](C& c, S k, S v) { c.trajectory_weight = ParseReal(k, v, 0.0, false); },
+       {"REAL >= 0",
+        "weight of the trajectory loss added to the velocity or latent loss (0: none; unset: 1 for rff + lm + "
+        "velocity, else 0)",
+        [](C& c, S k, S v) { c.trajectory_weight = ParseReal(k, v, 0.0, false); },
         [](const C& c) { return FormatReal(c.TrajectoryWeight()); }}},
       {"goal_weight",
-       {[](C& c, S k, S v) { c.goal_weight = ParseReal(k, v, 0.0, false); },
-        [](const C& c) { return FormatReal(c.goal_weight); }}},
-      {"tikhonov", {[](C& c, S k, S v) { c.tikhonov = ParseReal(k, v, 0.0, false); },
-                    [](const C& c) { return FormatReal(c.Tikhonov()); }}},
+       RealKey(DIFFEOFLOW_MEMBER(goal_weight), 0.0, false,
+               "extra weight of each demo's last sample in the trajectory loss (its rollout's end)")},
+      {"tikhonov",
+       {"REAL >= 0", "Tikhonov regularisation weight on |theta|^2 / 2 (unset: 1 for igk, else 1e-2)",
+        [](C& c, S k, S v) { c.tikhonov = ParseReal(k, v, 0.0, false); },
+        [](const C& c) { return FormatReal(c.Tikhonov()); }}},
       {"collocation",
-       {[](C& c, S k, S v) { c.collocation.layout = ParseChoice(k, v, {"grid", "random"}); },
-        [](const C& c) { return c.collocation.layout; }}},
+       ChoiceKey(DIFFEOFLOW_MEMBER(collocation.layout), {"grid", "random"},
+                 "collocation point layout on the enlarged box")},
       {"collocation_points",
-       {[](C& c, S k, S v) { c.collocation.points_per_dim = ParseInt(k, v, 2, kMaxGridPointsPerDim); },
-        [](const C& c) { return std::to_string(c.collocation.points_per_dim); }}},
+       IntKey(DIFFEOFLOW_MEMBER(collocation.points_per_dim), 2, kMaxGridPointsPerDim,
+              "collocation points per coordinate")},
       {"collocation_box_scale",
-       {[](C& c, S k, S v) { c.collocation.box_scale = ParseReal(k, v, 0.0, true); },
-        [](const C& c) { return FormatReal(c.collocation.box_scale); }}},
+       RealKey(DIFFEOFLOW_MEMBER(collocation.box_scale), 0.0, true,
+               "collocation box: the data box scaled by this about its centre")},
       {"smoothness_weight",
-       {[](C& c, S k, S v) { c.collocation.dv_weight = ParseReal(k, v, 0.0, false); },
-        [](const C& c) { return FormatReal(c.collocation.dv_weight); }}},
+       RealKey(DIFFEOFLOW_MEMBER(collocation.dv_weight), 0.0, false,
+               "weight of |DV|^2 at the collocation points (relative to the data)")},
       {"value_weight",
-       {[](C& c, S k, S v) { c.collocation.v_weight = ParseReal(k, v, 0.0, false); },
-        [](const C& c) { return FormatReal(c.collocation.v_weight); }}},
+       RealKey(DIFFEOFLOW_MEMBER(collocation.v_weight), 0.0, false,
+               "weight of |V|^2 at the collocation points (relative to the data)")},
       {"barrier_weight",
-       {[](C& c, S k, S v) { c.collocation.barrier_weight = ParseReal(k, v, 0.0, false); },
-        [](const C& c) { return FormatReal(c.collocation.barrier_weight); }}},
-      {"det_floor", {[](C& c, S k, S v) { c.collocation.det_floor = ParseReal(k, v, 0.0, true); },
-                     [](const C& c) { return FormatReal(c.collocation.det_floor); }}},
+       RealKey(DIFFEOFLOW_MEMBER(collocation.barrier_weight), 0.0, false,
+               "weight of the det J barrier at the collocation points (lm, adam)")},
+      {"det_floor", RealKey(DIFFEOFLOW_MEMBER(collocation.det_floor), 0.0, true, "the barrier keeps det J above this")},
       {"barrier_rounds",
-       {[](C& c, S k, S v) { c.barrier_rounds = ParseInt(k, v, 0, kMaxIterations); },
-        [](const C& c) { return std::to_string(c.barrier_rounds); }}},
+       IntKey(DIFFEOFLOW_MEMBER(barrier_rounds), 0, kMaxIterations,
+              "refinement rounds: while det J <= 0 on the check grid or a rollout fails, add the check points "
+              "below det_floor and the failed rollouts' ends to the barrier and refit")},
       {"barrier_check_points",
-       {[](C& c, S k, S v) { c.barrier_check_points = ParseInt(k, v, 2, kMaxGridPointsPerDim); },
-        [](const C& c) { return std::to_string(c.barrier_check_points); }}},
+       IntKey(DIFFEOFLOW_MEMBER(barrier_check_points), 2, kMaxGridPointsPerDim,
+              "refinement check grid points per coordinate (collocation box)")},
       {"barrier_schedule",
-       {[](C& c, S k, S v) { c.barrier_schedule = ParseChoice(k, v, {"on_demand", "from_start"}); },
-        [](const C& c) { return c.barrier_schedule; }}},
-      {"steps_rule", {[](C& c, S k, S v) { c.steps_rule = ParseChoice(k, v, {"fixed", "bound"}); },
-                      [](const C& c) { return c.steps_rule; }}},
-      {"max_steps", {[](C& c, S k, S v) { c.max_steps = ParseInt(k, v, 1, kMaxSteps); },
-                     [](const C& c) { return std::to_string(c.max_steps); }}},
-      {"holdout", {[](C& c, S k, S v) { c.holdout = ParseChoice(k, v, {"none", "leave_one_out"}); },
-                   [](const C& c) { return c.holdout; }}},
-      {"certify", {[](C& c, S k, S v) { c.certify = ParseBool(k, v); },
-                   [](const C& c) { return std::string(c.certify ? "true" : "false"); }}},
+       ChoiceKey(DIFFEOFLOW_MEMBER(barrier_schedule), {"on_demand", "from_start"},
+                 "on_demand (the barrier joins only when the unconstrained fit fails the check) | from_start")},
+      {"steps_rule",
+       ChoiceKey(DIFFEOFLOW_MEMBER(steps_rule), {"fixed", "bound"},
+                 "fixed (K = steps) | bound (smallest K the analytic step bound certifies)")},
+      {"max_steps", IntKey(DIFFEOFLOW_MEMBER(max_steps), 1, kMaxSteps, "largest K the bound rule may choose")},
+      {"holdout",
+       ChoiceKey(DIFFEOFLOW_MEMBER(holdout), {"none", "leave_one_out"},
+                 "none | leave_one_out (also fit without each demo in turn and score its rollout)")},
+      {"certify", BoolKey(DIFFEOFLOW_MEMBER(certify), "certify the fitted model")},
       {"certify_resolution",
-       {[](C& c, S k, S v) { c.certify_resolution = ParseInt(k, v, 2, kMaxGridPointsPerDim); },
-        [](const C& c) { return std::to_string(c.certify_resolution); }}},
-      {"solver", {[](C& c, S k, S v) { c.solver = ParseChoice(k, v, {"ridge", "lm", "adam"}); },
-                  [](const C& c) { return c.solver; }}},
-      {"warm_start", {[](C& c, S, S v) { c.warm_start = v; },
-                      [](const C& c) { return c.warm_start; }}},
-      {"ridge_lambda", {[](C& c, S k, S v) { c.ridge_lambda = ParseReal(k, v, 0.0, false); },
-                        [](const C& c) { return FormatReal(c.ridge_lambda); }}},
-      {"iterations", {[](C& c, S k, S v) { c.iterations = ParseInt(k, v, 0, kMaxIterations); },
-                      [](const C& c) { return std::to_string(c.iterations); }}},
+       IntKey(DIFFEOFLOW_MEMBER(certify_resolution), 2, kMaxGridPointsPerDim,
+              "certificate grid points per coordinate")},
+      {"solver", ChoiceKey(DIFFEOFLOW_MEMBER(solver), {"ridge", "lm", "adam"},
+                            "closed-form ridge (needs integrator euler, steps 1, loss latent), Levenberg-Marquardt "
+                            "(Ceres) or Adam")},
+      {"warm_start", TextKey(DIFFEOFLOW_MEMBER(warm_start), "ridge|none|FILE", "ridge | none | a model file")},
+      {"ridge_lambda", RealKey(DIFFEOFLOW_MEMBER(ridge_lambda), 0.0, false, "ridge regularisation weight")},
+      {"iterations", IntKey(DIFFEOFLOW_MEMBER(iterations), 0, kMaxIterations, "LM iterations")},
       {"linear_solver",
-       {[](C& c, S k, S v) {
-          c.linear_solver = ParseChoice(
-              k, v, {"dense_qr", "dense_normal_cholesky", "sparse_normal_cholesky", "cgnr"});
-        },
-        [](const C& c) { return c.linear_solver; }}},
+       ChoiceKey(DIFFEOFLOW_MEMBER(linear_solver),
+                 {"dense_qr", "dense_normal_cholesky", "sparse_normal_cholesky", "cgnr"}, "LM linear solver")},
       {"dense_linear_algebra",
-       {[](C& c, S k, S v) {
-          c.dense_linear_algebra = ParseChoice(k, v, {"auto", "eigen", "lapack"});
-        },
-        [](const C& c) { return c.dense_linear_algebra; }}},
+       ChoiceKey(DIFFEOFLOW_MEMBER(dense_linear_algebra), {"auto", "eigen", "lapack"},
+                 "LM dense factorisations: auto (lapack with OpenBLAS, else eigen) | eigen (Ceres's own) | lapack "
+                 "(the system's LAPACK/BLAS)")},
       {"initial_trust_region_radius",
-       {[](C& c, S k, S v) { c.initial_trust_region_radius = ParseReal(k, v, 0.0, true, 1e16); },
-        [](const C& c) { return FormatReal(c.initial_trust_region_radius); }}},
-      {"epochs", {[](C& c, S k, S v) { c.epochs = ParseInt(k, v, 0, kMaxIterations); },
-                  [](const C& c) { return std::to_string(c.epochs); }}},
-      {"learning_rate", {[](C& c, S k, S v) { c.learning_rate = ParseReal(k, v, 0.0, true); },
-                         [](const C& c) { return FormatReal(c.learning_rate); }}},
+       RealKey(DIFFEOFLOW_MEMBER(initial_trust_region_radius), 0.0, true,
+               "LM's first trust-region radius (1 / mu_0); too large and the first steps are rejected", 1e16)},
+      {"epochs", IntKey(DIFFEOFLOW_MEMBER(epochs), 0, kMaxIterations, "Adam epochs")},
+      {"learning_rate", RealKey(DIFFEOFLOW_MEMBER(learning_rate), 0.0, true, "Adam learning rate")},
       {"batch_blocks",
-       {[](C& c, S k, S v) { c.batch_blocks = ParseInt(k, v, 0, std::numeric_limits<int>::max()); },
-        [](const C& c) { return std::to_string(c.batch_blocks); }}},
-      {"seed", {[](C& c, S k, S v) { c.seed = ParseCheckedUnsigned(v, std::numeric_limits<std::uint64_t>::max(), "key '" + k + "'"); },
-                [](const C& c) { return std::to_string(c.seed); }}},
-      {"threads", {[](C& c, S k, S v) { c.threads = ParseInt(k, v, 1, kMaxThreads); },
-                   [](const C& c) { return std::to_string(c.threads); }}},
+       IntKey(DIFFEOFLOW_MEMBER(batch_blocks), 0, std::numeric_limits<int>::max(),
+              "Adam minibatch size in residual blocks (0: full batch)")},
+      {"seed",
+       {"UINT64", "random seed (features, initialisation, shuffling)",
+        [](C& c, S k, S v) {
+          c.seed = ParseCheckedUnsigned(v, std::numeric_limits<std::uint64_t>::max(), "key '" + k + "'");
+        },
+        [](const C& c) { return std::to_string(c.seed); }}},
+      {"threads", IntKey(DIFFEOFLOW_MEMBER(threads), 1, kMaxThreads, "threads")},
   };
   return handlers;
 }
 
+#undef DIFFEOFLOW_MEMBER
+
+const KeyHandler& Handler(const std::string& key) {
+  const auto it = Handlers().find(key);
+  if (it == Handlers().end()) throw InputError("unknown key '" + key + "'");
+  return it->second;
+}
+
 }  // namespace
+
+std::string FormatShortest(double value) {
+  char text[32];
+  const auto result = std::to_chars(text, text + sizeof(text), value);
+  return std::string(text, result.ptr);
+}
 
 std::string TomlValueToText(const std::string& where, const toml::node& node) {
   if (auto s = node.as_string()) return s->get();
@@ -285,10 +360,7 @@ std::string TomlValueToText(const std::string& where, const toml::node& node) {
 }
 
 void FitConfig::SetKey(const std::string& key, const std::string& value) {
-  const auto& handlers = Handlers();
-  const auto it = handlers.find(key);
-  if (it == handlers.end()) throw InputError("unknown key '" + key + "'");
-  it->second.set(*this, key, value);
+  Handler(key).set(*this, key, value);
 }
 
 double FitConfig::Tikhonov() const { return tikhonov.value_or(field == "igk" ? 1.0 : 1e-2); }
@@ -314,6 +386,10 @@ std::map<std::string, std::string> FitConfig::ToMap() const {
 }
 
 nlohmann::json FitConfig::ToJson() const { return nlohmann::json(ToMap()); }
+
+const std::string& FitConfig::KeyType(const std::string& key) { return Handler(key).type; }
+
+const std::string& FitConfig::KeyHelp(const std::string& key) { return Handler(key).help; }
 
 std::vector<std::string> FitConfig::Keys() {
   std::vector<std::string> keys;

@@ -166,10 +166,19 @@ struct FitConfig {
   std::map<std::string, std::string> ToMap() const;
   nlohmann::json ToJson() const;
   static std::vector<std::string> Keys();
+  // A key's value type as --help and the README's key list show it (INT in
+  // [1, 20000], REAL > 0, rff|igk|mlp, ...) and what it means; InputError
+  // for an unknown key.
+  static const std::string& KeyType(const std::string& key);
+  static const std::string& KeyHelp(const std::string& key);
   // Checks combinations (e.g. ridge needs rff|igk, the latent loss and one
   // Euler step); throws InputError.
   void Validate() const;
 };
+
+// The shortest text that reads back as `value` ("1e-09", not the 17 digits
+// a config's text keeps), for people: --help, the key list.
+std::string FormatShortest(double value);
 
 // A TOML scalar or flat array as SetKey's text (arrays comma separated,
 // reals to 17 digits); throws InputError starting with `where` otherwise.

@@ -53,6 +53,8 @@ int main(int argc, char** argv) {
     return app.exit(request);
   } catch (const CLI::CallForVersion& request) {
     return app.exit(request);
+  } catch (const CLI::Success&) {  // a flag that did its work (fit --list-keys)
+    return 0;
   } catch (const CLI::ParseError& error) {
     std::cerr << "diffeoflow: error: " << OneLine(error.what()) << " (see --help)\n";
     return 1;

@@ -36,6 +36,10 @@ foreach(source ${DIFFEOFLOW_TEST_SOURCES})
   if(layer STREQUAL "experiments")
     add_dependencies(${name} diffeoflow)
   endif()
+  # The key list test reads README.md.
+  if(name STREQUAL "fit_keys_test")
+    target_compile_definitions(${name} PRIVATE DIFFEOFLOW_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+  endif()
   # Tests that write their own (broken) MAT files need matio's write API.
   if(name STREQUAL "lasa_dataset_test" OR name STREQUAL "data_command_test")
     target_link_libraries(${name} PRIVATE PkgConfig::MATIO ZLIB::ZLIB)
