@@ -19,9 +19,13 @@
 #include "problems/mlp_field.hpp"
 #include "problems/rff_field.hpp"
 #include "tests/support/tanh_test_field.hpp"
+#include "tests/support/cli.hpp"
 
 namespace diffeoflow {
 namespace {
+
+using testing::CliResult;
+using testing::RunCli;
 
 const Eigen::VectorXd kDataLower = Eigen::Vector2d(-0.5, -0.5);
 const Eigen::VectorXd kDataUpper = Eigen::Vector2d(0.5, 0.5);
@@ -401,35 +405,19 @@ TEST(CertificateTest, BadOptionsAndBoxesThrow) {
                InputError);
 }
 
-struct CliResult {
-  int status;
-  std::string out;
-};
-
-CliResult RunCli(const std::string& args) {
-  const std::string out_path = ::testing::TempDir() + "certify_cli.out";
-  const std::string command = std::string(DIFFEOFLOW_CLI) + " " + args + " >" + out_path + " 2>&1";
-  const int status = std::system(command.c_str());
-  std::ifstream file(out_path);
-  std::stringstream text;
-  text << file.rdbuf();
-  std::filesystem::remove(out_path);
-  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, text.str()};
-}
-
 TEST(CertifyCommandTest, PrintsTheVerdictFirstAndFailsWhenViolated) {
   const std::string model_path = ::testing::TempDir() + "certify_fold.json";
   const std::string json_path = ::testing::TempDir() + "certify_fold_certificate.json";
   std::ofstream(model_path) << MakeRffModel(3.0, "euler", 1, 1.0).ToJson().dump(1);
 
   const CliResult failing = RunCli("certify " + model_path + " --resolution 9");
-  EXPECT_NE(failing.status, 0);
+  EXPECT_NE(failing.exit_code, 0);
   EXPECT_EQ(failing.out.rfind("violated at (", 0), 0u) << failing.out;
 
   std::filesystem::remove(json_path);
   const CliResult allowed =
       RunCli("certify " + model_path + " --resolution 9 --allow-unstable --json " + json_path);
-  EXPECT_EQ(allowed.status, 0) << allowed.out;
+  EXPECT_EQ(allowed.exit_code, 0) << allowed.out << allowed.err;
   std::ifstream json_file(json_path);
   ASSERT_TRUE(json_file.good());
   const nlohmann::json json = nlohmann::json::parse(json_file);
@@ -439,7 +427,7 @@ TEST(CertifyCommandTest, PrintsTheVerdictFirstAndFailsWhenViolated) {
 
   std::ofstream(model_path) << MakeRffModel(1e-3, "rk4", 4, 2.0).ToJson().dump(1);
   const CliResult passing = RunCli("certify " + model_path + " --resolution 5");
-  EXPECT_EQ(passing.status, 0) << passing.out;
+  EXPECT_EQ(passing.exit_code, 0) << passing.out << passing.err;
   EXPECT_EQ(passing.out.rfind("certified\n", 0), 0u) << passing.out;
   std::filesystem::remove(model_path);
   std::filesystem::remove(json_path);

@@ -15,9 +15,15 @@
 #include "integrators/errors.hpp"
 #include "problems/shape_catalog.hpp"
 #include "tests/support/lasa_mat_writer.hpp"
+#include "tests/support/cli.hpp"
 
 namespace diffeoflow {
 namespace {
+
+using testing::CliResult;
+using testing::Quote;
+using testing::ReadAll;
+using testing::RunCli;
 
 namespace fs = std::filesystem;
 using testing::BrokenMatCases;
@@ -25,42 +31,11 @@ using testing::FreshTempDir;
 
 const std::string kDataDir = DIFFEOFLOW_TEST_DATA_DIR;
 
-std::string ReadAll(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream buffer;
-  buffer << in.rdbuf();
-  return buffer.str();
-}
-
 std::vector<std::string> Lines(const std::string& text) {
   std::vector<std::string> lines;
   std::stringstream in(text);
   for (std::string line; std::getline(in, line);) lines.push_back(line);
   return lines;
-}
-
-std::string Quote(const std::string& s) { return "'" + s + "'"; }
-
-struct CliResult {
-  int exit_code;
-  std::string out;
-  std::string err;
-};
-
-// Runs the CLI with `args` (already quoted), optionally after `prefix`
-// (e.g. "cd DIR && env -u VAR").
-CliResult RunCli(const std::string& args, const std::string& prefix = "") {
-  static int counter = 0;
-  const fs::path base = fs::temp_directory_path() /
-                        ("diffeoflow_cli_" + std::to_string(::getpid()) + "_" + std::to_string(counter++));
-  const std::string command = (prefix.empty() ? "" : prefix + " ") + Quote(DIFFEOFLOW_CLI) + " " + args + " >" +
-                              Quote(base.string() + ".out") + " 2>" + Quote(base.string() + ".err");
-  const int status = std::system(command.c_str());
-  CliResult result{WIFEXITED(status) ? WEXITSTATUS(status) : -1, ReadAll(base.string() + ".out"),
-                   ReadAll(base.string() + ".err")};
-  fs::remove(base.string() + ".out");
-  fs::remove(base.string() + ".err");
-  return result;
 }
 
 // No file in dir whose name starts with `stem` (the output or its temporary).

@@ -17,39 +17,18 @@
 #include "problems/model.hpp"
 #include "problems/shape_catalog.hpp"
 #include "tests/support/random_rff_model.hpp"
+#include "tests/support/cli.hpp"
 
 namespace diffeoflow {
 namespace {
 
+using testing::CliResult;
+using testing::ReadAll;
+using testing::RunCli;
+
 namespace fs = std::filesystem;
 
 std::string TempPath(const std::string& name) { return ::testing::TempDir() + "eval_command_test_" + name; }
-
-struct CliResult {
-  int status;
-  std::string out, err;
-};
-
-std::string ReadAll(const std::string& path) {
-  std::ifstream file(path);
-  std::stringstream text;
-  text << file.rdbuf();
-  return text.str();
-}
-
-CliResult RunCli(const std::string& args, const std::string& environment = "") {
-  // ctest runs the tests of this file as concurrent processes: one capture
-  // file pair per test.
-  const std::string test = ::testing::UnitTest::GetInstance()->current_test_info()->name();
-  const std::string out_path = TempPath(test + ".out"), err_path = TempPath(test + ".err");
-  const std::string command = (environment.empty() ? "" : "env " + environment + " ") +
-                              std::string(DIFFEOFLOW_CLI) + " " + args + " >" + out_path + " 2>" + err_path;
-  const int status = std::system(command.c_str());
-  CliResult result{WIFEXITED(status) ? WEXITSTATUS(status) : -1, ReadAll(out_path), ReadAll(err_path)};
-  fs::remove(out_path);
-  fs::remove(err_path);
-  return result;
-}
 
 struct PngSize {
   bool ok = false;
@@ -84,11 +63,11 @@ TEST(EvalCommandTest, WritesTheCertificateAndAFigure) {
   const std::string png_path = TempPath("synthetic.png");
   const CliResult fit = RunCli("fit --shape synthetic --solver ridge --loss latent --integrator euler --steps 1 "
                                "--features 100 --out " + model_path);
-  ASSERT_EQ(fit.status, 0) << fit.out << fit.err;
+  ASSERT_EQ(fit.exit_code, 0) << fit.out << fit.err;
   fs::remove(png_path);
   const CliResult eval = RunCli("eval " + model_path + " --certify-resolution 9 --plot " + png_path +
                                 " --json " + json_path);
-  ASSERT_EQ(eval.status, 0) << eval.out << eval.err;
+  ASSERT_EQ(eval.exit_code, 0) << eval.out << eval.err;
   EXPECT_NE(eval.out.find("certificate:"), std::string::npos) << eval.out;
   EXPECT_NE(eval.out.find("figure written to " + png_path), std::string::npos) << eval.out;
 
@@ -111,21 +90,21 @@ TEST(EvalCommandTest, WritesTheCertificateAndAFigure) {
   }
 
   const CliResult skipped = RunCli("eval " + model_path + " --no-certify --json " + json_path);
-  ASSERT_EQ(skipped.status, 0) << skipped.err;
+  ASSERT_EQ(skipped.exit_code, 0) << skipped.err;
   EXPECT_TRUE(ReadJson(json_path)["certificate"].is_null());
 
   // A bad figure name fails at once and writes nothing.
   const std::string bad_plot = TempPath("synthetic.gif");
   const CliResult bad = RunCli("eval " + model_path + " --no-certify --plot " + bad_plot);
-  EXPECT_NE(bad.status, 0);
+  EXPECT_NE(bad.exit_code, 0);
   EXPECT_NE(bad.err.find(bad_plot), std::string::npos) << bad.err;
   EXPECT_FALSE(fs::exists(bad_plot));
 
   // Without an interpreter: one line saying what to install, and no file.
   for (const auto& path : {json_path, png_path}) fs::remove(path);
   const CliResult missing = RunCli("eval " + model_path + " --no-certify --plot " + png_path + " --json " +
-                                   json_path, "DIFFEOFLOW_PYTHON=/nonexistent/python3");
-  EXPECT_EQ(missing.status, 1);
+                                   json_path, "env DIFFEOFLOW_PYTHON=/nonexistent/python3");
+  EXPECT_EQ(missing.exit_code, 1);
   EXPECT_EQ(std::count(missing.err.begin(), missing.err.end(), '\n'), 1) << missing.err;
   EXPECT_NE(missing.err.find("python3-matplotlib"), std::string::npos) << missing.err;
   EXPECT_FALSE(fs::exists(png_path));
@@ -149,7 +128,7 @@ TEST(EvalCommandTest, AViolatedModelFailsUnlessAllowedAndStillWritesItsFiles) {
 
   const CliResult failing =
       RunCli("eval " + model_path + " --certify-resolution 9 --json " + json_path + " --plot " + svg_path);
-  EXPECT_NE(failing.status, 0);
+  EXPECT_NE(failing.exit_code, 0);
   // One line on stderr, naming the verdict.
   EXPECT_EQ(failing.err.rfind("diffeoflow: error: violated", 0), 0u) << failing.err;
   EXPECT_EQ(std::count(failing.err.begin(), failing.err.end(), '\n'), 1) << failing.err;
@@ -159,11 +138,11 @@ TEST(EvalCommandTest, AViolatedModelFailsUnlessAllowedAndStillWritesItsFiles) {
   EXPECT_NE(ReadAll(svg_path).find("<svg"), std::string::npos);
 
   const CliResult allowed = RunCli("eval " + model_path + " --certify-resolution 9 --allow-unstable");
-  EXPECT_EQ(allowed.status, 0) << allowed.err;
+  EXPECT_EQ(allowed.exit_code, 0) << allowed.err;
   EXPECT_NE(allowed.out.find("violated"), std::string::npos) << allowed.out;
 
   const CliResult unchecked = RunCli("eval " + model_path + " --no-certify");
-  EXPECT_EQ(unchecked.status, 0) << unchecked.err;
+  EXPECT_EQ(unchecked.exit_code, 0) << unchecked.err;
   for (const auto& path : {model_path, json_path, svg_path}) fs::remove(path);
 }
 

@@ -84,7 +84,7 @@ TEST(FitKeysTest, IntegerKeysTakeTheRangeTheyShow) {
 
 TEST(FitKeysTest, TheReadmeKeyListIsTheKeyTable) {
   const auto list = RunCli("fit --list-keys");
-  ASSERT_EQ(list.status, 0) << list.err;
+  ASSERT_EQ(list.exit_code, 0) << list.err;
   EXPECT_NE(list.out.find("| `steps` | INT in [1, 4096] | `8` |"), std::string::npos) << list.out;
   const std::string readme = ReadAll(DIFFEOFLOW_SOURCE_DIR "/README.md");
   const std::string begin = "<!-- fit-keys: begin (diffeoflow fit --list-keys) -->\n";
@@ -98,7 +98,7 @@ TEST(FitKeysTest, TheReadmeKeyListIsTheKeyTable) {
 
 TEST(FitKeysTest, HelpShowsTypesAndReadableDefaults) {
   const auto help = RunCli("fit --help");
-  ASSERT_EQ(help.status, 0) << help.err;
+  ASSERT_EQ(help.exit_code, 0) << help.err;
   EXPECT_NE(help.out.find("--steps INT in [1, 4096]"), std::string::npos) << help.out;
   EXPECT_NE(help.out.find("--field rff|igk|mlp"), std::string::npos) << help.out;
   EXPECT_NE(help.out.find("[default: 1e-09]"), std::string::npos) << help.out;

@@ -19,9 +19,15 @@
 #include "experiments/sweep.hpp"
 #include "integrators/errors.hpp"
 #include "problems/learned_system.hpp"
+#include "tests/support/cli.hpp"
 
 namespace diffeoflow {
 namespace {
+
+using testing::CliResult;
+using testing::Quote;
+using testing::ReadAll;
+using testing::RunCli;
 
 namespace fs = std::filesystem;
 
@@ -73,35 +79,6 @@ std::string Warp3dCsv() {
     }
   }
   return csv.str();
-}
-
-std::string Quote(const std::string& s) { return "'" + s + "'"; }
-
-std::string ReadAll(const std::string& path) {
-  std::ifstream in(path);
-  std::stringstream buffer;
-  buffer << in.rdbuf();
-  return buffer.str();
-}
-
-struct CliResult {
-  int exit_code;
-  std::string out;
-  std::string err;
-};
-
-CliResult RunCli(const std::string& args) {
-  static int counter = 0;
-  const fs::path base = fs::temp_directory_path() /
-                        ("diffeoflow_own_cli_" + std::to_string(::getpid()) + "_" + std::to_string(counter++));
-  const std::string command = Quote(DIFFEOFLOW_CLI) + " " + args + " >" + Quote(base.string() + ".out") +
-                              " 2>" + Quote(base.string() + ".err");
-  const int status = std::system(command.c_str());
-  CliResult result{WIFEXITED(status) ? WEXITSTATUS(status) : -1, ReadAll(base.string() + ".out"),
-                   ReadAll(base.string() + ".err")};
-  fs::remove(base.string() + ".out");
-  fs::remove(base.string() + ".err");
-  return result;
 }
 
 // Small enough for a unit test: 80 RFF features of width 5, 10 LM

@@ -13,20 +13,14 @@
 #include <string>
 
 #include "integrators/errors.hpp"
+#include "tests/support/error_of.hpp"
 
 namespace diffeoflow {
 namespace {
 
 namespace fs = std::filesystem;
 
-std::string ErrorOf(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const InputError& error) {
-    return error.what();
-  }
-  return "";
-}
+using testing::ErrorOf;
 
 TEST(CheckedInputTest, IntegersAreRangeCheckedNotWrapped) {
   EXPECT_EQ(ParseCheckedInteger("50", 1, 20000, "key 'features'"), 50);

@@ -17,6 +17,7 @@
 #include "problems/npz_reader.hpp"
 #include "tests/support/lasa_mat_writer.hpp"
 #include "tests/support/npz_writer.hpp"
+#include "tests/support/error_of.hpp"
 
 namespace diffeoflow {
 namespace {
@@ -29,15 +30,7 @@ using testing::NpyF8;
 using testing::NpyHeader;
 using testing::NpyI8;
 
-// The InputError message of f, or "" when it does not throw.
-std::string ErrorOf(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const InputError& error) {
-    return error.what();
-  }
-  return "";
-}
+using testing::ErrorOf;
 
 ::testing::AssertionResult Mentions(const std::string& message, const std::vector<std::string>& parts) {
   if (message.empty()) return ::testing::AssertionFailure() << "no InputError";
