@@ -37,7 +37,7 @@ foreach(source ${DIFFEOFLOW_TEST_SOURCES})
     add_dependencies(${name} diffeoflow)
   endif()
   # The key list test reads README.md.
-  if(name STREQUAL "fit_keys_test")
+  if(name STREQUAL "fit_config_test")
     target_compile_definitions(${name} PRIVATE DIFFEOFLOW_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
   endif()
   # Tests that write their own (broken) MAT files need matio's write API.
