@@ -359,6 +359,38 @@ std::string TomlValueToText(const std::string& where, const toml::node& node) {
   throw InputError(where + ": expected a string, number, boolean or flat array");
 }
 
+std::string TomlValueToKeyText(const std::string& key, const toml::node& node, const std::string& where) {
+  const std::string& type = FitConfig::KeyType(key);
+  const auto has_prefix = [&](const char* prefix) { return type.rfind(prefix, 0) == 0; };
+  const char* expected = nullptr;
+  bool fits = false;
+  if (has_prefix("INT in") || type == "UINT64") {
+    expected = "an integer";
+    fits = node.is_integer();
+  } else if (has_prefix("REAL")) {
+    expected = "a number";
+    fits = node.is_integer() || node.is_floating_point();
+  } else if (type == "true|false") {
+    expected = "true or false";
+    fits = node.is_boolean();
+  } else if (type == "INT,INT,...") {
+    expected = "an array of integers";
+    fits = node.is_array();
+  } else if (type == "auto|NUMBERS") {
+    expected = "\"auto\" or an array of numbers";
+    fits = node.is_string() || node.is_array();
+  } else {
+    expected = "a string";
+    fits = node.is_string();
+  }
+  if (!fits) {
+    const char* given = node.is_string() ? "a string" : node.is_boolean() ? "a boolean"
+                        : node.is_array() ? "an array" : node.is_table() ? "a table" : "a number";
+    throw InputError(where + ": expected " + expected + " (" + type + "), got " + given);
+  }
+  return TomlValueToText(where, node);
+}
+
 void FitConfig::SetKey(const std::string& key, const std::string& value) {
   Handler(key).set(*this, key, value);
 }
@@ -452,7 +484,8 @@ void ApplyTomlFile(const std::string& path, FitConfig* config) {
   for (const auto& [key, node] : table) {
     const std::string name(key.str());
     try {
-      config->SetKey(name, TomlValueToText("key '" + name + "'", node));
+      if (!Handlers().count(name)) throw InputError("unknown key '" + name + "'");
+      config->SetKey(name, TomlValueToKeyText(name, node, "key '" + name + "'"));
     } catch (const InputError& error) {
       throw InputError(path + ": " + error.what());
     }

@@ -184,6 +184,11 @@ std::string FormatShortest(double value);
 // reals to 17 digits); throws InputError starting with `where` otherwise.
 std::string TomlValueToText(const std::string& where, const toml::node& node);
 
+// A TOML value for `key` as SetKey's text, once its TOML type is the key's:
+// an integer for INT keys, a number for REAL, a boolean, an array for lists,
+// a string otherwise; InputError starting with `where` naming both.
+std::string TomlValueToKeyText(const std::string& key, const toml::node& node, const std::string& where);
+
 // Applies a TOML file's keys (a flat table) to config; throws InputError
 // naming the file and the key on an unknown key, a bad value or bad TOML.
 void ApplyTomlFile(const std::string& path, FitConfig* config);

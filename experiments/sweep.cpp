@@ -45,14 +45,19 @@ std::string FormatReal(double value) {
   return text;
 }
 
-std::vector<std::string> TomlArrayToTexts(const std::string& where, const toml::node& node) {
+// The values of a non-empty TOML array as text; with a fit key, each of the
+// key's TOML type (TomlValueToKeyText).
+std::vector<std::string> TomlArrayToTexts(const std::string& where, const toml::node& node,
+                                          const std::string& fit_key = "") {
   const toml::array* array = node.as_array();
   if (array == nullptr || array->empty()) {
     throw InputError(where + ": expected a non-empty array of values");
   }
   std::vector<std::string> texts;
   for (size_t i = 0; i < array->size(); ++i) {
-    texts.push_back(TomlValueToText(where + "[" + std::to_string(i) + "]", *array->get(i)));
+    const std::string item_where = where + "[" + std::to_string(i) + "]";
+    texts.push_back(fit_key.empty() ? TomlValueToText(item_where, *array->get(i))
+                                    : TomlValueToKeyText(fit_key, *array->get(i), item_where));
   }
   return texts;
 }
@@ -402,7 +407,7 @@ Study ParseStudy(const std::string& toml_text, const std::string& source) {
         }
         if (axis == "data") throw InputError(axis_where + ": the data folder cannot be a grid axis");
         if (fit_keys.count(axis) == 0) throw InputError(source + ": [grid]: unknown key '" + axis + "'");
-        std::vector<std::string> values = TomlArrayToTexts(axis_where, *grid->get(axis));
+        std::vector<std::string> values = TomlArrayToTexts(axis_where, *grid->get(axis), axis);
         FitConfig scratch;
         for (const auto& value : values) {
           try {
@@ -415,7 +420,7 @@ Study ParseStudy(const std::string& toml_text, const std::string& source) {
       }
     } else {
       try {
-        study.fixed.SetKey(key, TomlValueToText(where, node));
+        study.fixed.SetKey(key, TomlValueToKeyText(key, node, where));
       } catch (const InputError& error) {
         const std::string message = error.what();
         throw InputError(message.rfind(source, 0) == 0 ? message : source + ": " + message);

@@ -191,6 +191,26 @@ TEST(FitConfigTest, TomlFilesNameTheFileAndTheKey) {
   }
   std::ofstream(path) << "steps = = 4\n";
   EXPECT_THROW(ApplyTomlFile(path, &config), InputError);
+  // Typed: a key's TOML value must have the key's type, not just parse.
+  for (const auto& [text, message] : std::map<std::string, std::string>{
+           {"steps = \"8\"\n", "key 'steps': expected an integer (INT in [1, 4096]), got a string"},
+           {"steps = 8.0\n", "key 'steps': expected an integer"},
+           {"width = \"60\"\n", "key 'width': expected a number (REAL > 0), got a string"},
+           {"certify = \"true\"\n", "key 'certify': expected true or false"},
+           {"field = 3\n", "key 'field': expected a string (rff|igk|mlp), got a number"},
+           {"mlp_hidden = \"50,50\"\n", "key 'mlp_hidden': expected an array of integers"},
+           {"no_such_key = 1\n", "unknown key 'no_such_key'"}}) {
+    std::ofstream(path) << text;
+    try {
+      ApplyTomlFile(path, &config);
+      ADD_FAILURE() << text;
+    } catch (const InputError& error) {
+      EXPECT_NE(std::string(error.what()).find(path + ": " + message), std::string::npos) << error.what();
+    }
+  }
+  std::ofstream(path) << "width = 60\ndemos_goal = [1, 2.5]\n";  // an integer is a number
+  ApplyTomlFile(path, &config);
+  EXPECT_EQ(config.width, 60.0);
 }
 
 TEST(FitConfigTest, EveryKeyHasATypeAndAMeaning) {
