@@ -209,9 +209,10 @@ constexpr const char* kArraysSource = "<arrays>";
 
 // A fit from key/value text pairs, through the same key table as the
 // command line and TOML files; with demos_csv, of those demonstrations (the
-// CSV layout of a demonstration file, parsed and preprocessed as one is,
-// identified by its SHA-256) instead of a shape. `progress` (or None) is called with a dict
-// per stage and solver iteration; returning False stops the fit (FitStopped).
+// CSV text of a demonstration file, capped, parsed and preprocessed as a
+// file is, identified by its SHA-256) instead of a shape. `progress` (or
+// None) is called with a dict per stage and solver iteration; returning
+// False stops the fit (FitStopped).
 // A KeyboardInterrupt stops it at the next iteration or stage and is
 // re-raised.
 std::unique_ptr<PyModel> Fit(const std::map<std::string, std::string>& keys,
@@ -223,6 +224,10 @@ std::unique_ptr<PyModel> Fit(const std::map<std::string, std::string>& keys,
   if (demos_csv) {
     if (!config.demos.empty()) {
       throw InputError("give the demonstrations as arrays or as the key 'demos' (a file), not both");
+    }
+    if (demos_csv->size() > kMaxDemonstrationFileBytes) {
+      throw InputError("demos: " + std::to_string(demos_csv->size()) + " bytes as CSV, more than the limit of " +
+                       std::to_string(kMaxDemonstrationFileBytes) + " (the demonstration files' limit)");
     }
     config.SetKey("demos", kArraysSource);
     config.Validate();
