@@ -115,7 +115,10 @@ DemonstrationFitProblem::DemonstrationFitProblem(const DemonstrationSet& demonst
     }
     barrier_points_.resize(field.Dim(), n_collocation + extra.cols());
     barrier_points_.leftCols(n_collocation) = collocation_points_;
-    barrier_points_.rightCols(extra.cols()) = extra;
+    // Without extra points `extra` is 0 x 0, not d x 0: assigning it to the
+    // empty block breaks Eigen's size check (an assertion, found under the
+    // asan preset).
+    if (extra.cols() > 0) barrier_points_.rightCols(extra.cols()) = extra;
     const int n_barrier = static_cast<int>(barrier_points_.cols());
     for (int begin = 0; begin < n_barrier; begin += options.points_per_block) {
       blocks_.push_back({BlockKind::kBarrier, begin,
