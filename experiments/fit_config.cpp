@@ -118,9 +118,13 @@ std::string FormatGoal(const std::optional<Eigen::VectorXd>& goal) {
 // means, and how it is set from text and read back as text. The typed
 // builders below keep a key's range or choices in one place, for the check
 // and for the help alike.
+// The TOML type a key's value must have in a config or study file.
+enum class TomlKind { kInteger, kNumber, kBoolean, kArray, kStringOrArray, kString };
+
 struct KeyHandler {
   std::string type;
   std::string help;
+  TomlKind toml = TomlKind::kString;
   std::function<void(FitConfig&, const std::string&, const std::string&)> set;
   std::function<std::string(const FitConfig&)> get;
 };
@@ -128,25 +132,31 @@ struct KeyHandler {
 using C = FitConfig;
 using S = const std::string&;
 
+std::string IntType(long long min, long long max) {
+  return "INT in [" + std::to_string(min) + ", " + std::to_string(max) + "]";
+}
+
 // `access` is a generic lambda returning a reference to the key's member,
 // so that one accessor serves the setter (FitConfig&) and the getter
-// (const FitConfig&).
-template <typename Access>
-KeyHandler IntKey(Access access, int min, int max, std::string help) {
-  return {"INT in [" + std::to_string(min) + ", " + std::to_string(max) + "]", std::move(help),
+// (const FitConfig&). `read`, when given, is what the getter shows instead
+// (a default that depends on other keys, e.g. FitConfig::Features()).
+template <typename Access, typename Read = Access>
+KeyHandler IntKey(Access access, int min, int max, std::string help, Read read = {}) {
+  return {IntType(min, max), std::move(help), TomlKind::kInteger,
           [=](C& c, S k, S v) { access(c) = ParseInt(k, v, min, max); },
-          [=](const C& c) { return std::to_string(access(c)); }};
+          [=](const C& c) { return std::to_string(read(c)); }};
 }
 
 // A real >= min (> min when strict), <= max when max is finite.
-template <typename Access>
+template <typename Access, typename Read = Access>
 KeyHandler RealKey(Access access, double min, bool strict, std::string help,
-                   double max = std::numeric_limits<double>::max()) {
+                   double max = std::numeric_limits<double>::max(), Read read = {}) {
   std::string type = strict ? "REAL > " : "REAL >= ";
   type += FormatShortest(min);
   if (max < std::numeric_limits<double>::max()) type.append(", <= ").append(FormatShortest(max));
-  return {type, std::move(help), [=](C& c, S k, S v) { access(c) = ParseReal(k, v, min, strict, max); },
-          [=](const C& c) { return FormatReal(access(c)); }};
+  return {type, std::move(help), TomlKind::kNumber,
+          [=](C& c, S k, S v) { access(c) = ParseReal(k, v, min, strict, max); },
+          [=](const C& c) { return FormatReal(read(c)); }};
 }
 
 template <typename Access>
@@ -156,19 +166,19 @@ KeyHandler ChoiceKey(Access access, std::vector<std::string> choices, std::strin
     if (!type.empty()) type += '|';
     type += choice;
   }
-  return {type, std::move(help), [=](C& c, S k, S v) { access(c) = ParseChoice(k, v, choices); },
+  return {type, std::move(help), TomlKind::kString, [=](C& c, S k, S v) { access(c) = ParseChoice(k, v, choices); },
           [=](const C& c) { return access(c); }};
 }
 
-template <typename Access>
-KeyHandler BoolKey(Access access, std::string help) {
-  return {"true|false", std::move(help), [=](C& c, S k, S v) { access(c) = ParseBool(k, v); },
-          [=](const C& c) { return std::string(access(c) ? "true" : "false"); }};
+template <typename Access, typename Read = Access>
+KeyHandler BoolKey(Access access, std::string help, Read read = {}) {
+  return {"true|false", std::move(help), TomlKind::kBoolean, [=](C& c, S k, S v) { access(c) = ParseBool(k, v); },
+          [=](const C& c) { return std::string(read(c) ? "true" : "false"); }};
 }
 
 template <typename Access>
 KeyHandler TextKey(Access access, std::string type, std::string help) {
-  return {std::move(type), std::move(help), [=](C& c, S, S v) { access(c) = v; },
+  return {std::move(type), std::move(help), TomlKind::kString, [=](C& c, S, S v) { access(c) = v; },
           [=](const C& c) { return access(c); }};
 }
 
@@ -178,7 +188,7 @@ const std::map<std::string, KeyHandler>& Handlers() {
   static const std::map<std::string, KeyHandler> handlers = {
       // With demos the data is the file: the shape reads as empty (a sweep
       // table's shape column is then blank, the demos column names the file).
-      {"shape", {"NAME", "LASA shape name, or synthetic (leave unset with demos)",
+      {"shape", {"NAME", "LASA shape name, or synthetic (leave unset with demos)", TomlKind::kString,
                  [](C& c, S, S v) { c.shape = v; },
                  [](const C& c) { return c.demos.empty() ? c.shape : std::string(); }}},
       {"data", TextKey(DIFFEOFLOW_MEMBER(data_dir), "DIR", "folder with the LASA .mat files")},
@@ -186,8 +196,8 @@ const std::map<std::string, KeyHandler>& Handlers() {
                         "your own demonstrations, read instead of a shape: CSV (demo,t,x1..xd[,xdot1..xdotd]) "
                         "or NumPy .npz (arrays demo, t, x[, xdot])")},
       {"demos_smoothing_window",
-       {"INT in [0, " + std::to_string(kMaxDemonstrationSamples) + "]",
-        "demos: Savitzky-Golay window (odd, order 3) on the positions; 0: no smoothing",
+       {IntType(0, kMaxDemonstrationSamples),
+        "demos: Savitzky-Golay window (odd, order 3) on the positions; 0: no smoothing", TomlKind::kInteger,
         [](C& c, S k, S v) {
           c.demos_options.smoothing_window = ParseInt(k, v, 0, static_cast<int>(kMaxDemonstrationSamples));
           c.demos_options.Validate();
@@ -200,6 +210,7 @@ const std::map<std::string, KeyHandler>& Handlers() {
        {"auto|NUMBERS",
         "demos: the goal in the file's units (d numbers, comma separated), or auto (the mean of the demos' "
         "last points)",
+        TomlKind::kStringOrArray,
         [](C& c, S k, S v) { c.demos_options.goal = ParseGoal(k, v); },
         [](const C& c) { return FormatGoal(c.demos_options.goal); }}},
       {"demos_goal_tolerance",
@@ -212,17 +223,16 @@ const std::map<std::string, KeyHandler>& Handlers() {
                            "the learned field V: random Fourier features, inducing-point Gaussian kernels, or a "
                            "neural ODE")},
       {"features",
-       {"INT in [1, " + std::to_string(kMaxFeatures) + "]",
-        "number of features m (igk: rounded to a full grid; unset: 300 for rff, 900 for igk)",
-        [](C& c, S k, S v) { c.features = ParseInt(k, v, 1, kMaxFeatures); },
-        [](const C& c) { return std::to_string(c.Features()); }}},
+       IntKey(DIFFEOFLOW_MEMBER(features), 1, kMaxFeatures,
+              "number of features m (igk: rounded to a full grid; unset: 300 for rff, 900 for igk)",
+              [](const C& c) { return c.Features(); })},
       {"width", RealKey(DIFFEOFLOW_MEMBER(width), 0.0, true, "kernel width l")},
       {"rff_frequencies",
        ChoiceKey(DIFFEOFLOW_MEMBER(rff_frequencies), {"kernel-exp-minus-l", "seed-document"},
                  "kernel-exp-minus-l (alpha ~ N(0, 2 l I)) | seed-document (N(0, l I))")},
       {"igk_margin", RealKey(DIFFEOFLOW_MEMBER(igk_margin), 0.0, false, "IGK grid margin, fraction of the data box")},
       {"mlp_hidden",
-       {"INT,INT,...", "MLP hidden layer sizes, comma separated",
+       {"INT,INT,...", "MLP hidden layer sizes, comma separated", TomlKind::kArray,
         [](C& c, S k, S v) { c.mlp_hidden = ParseLayerList(k, v); },
         [](const C& c) { return JoinIntegers(c.mlp_hidden); }}},
       {"integrator", ChoiceKey(DIFFEOFLOW_MEMBER(integrator), {"euler", "rk4", "cvodes"},
@@ -235,22 +245,21 @@ const std::map<std::string, KeyHandler>& Handlers() {
                           "the data loss: f against the demos' velocities, the latent system's velocities, or "
                           "rollouts against the demos")},
       {"learn_a",
-       {"true|false", "learn the latent matrix A = L L^T + eps I (unset: true with a trajectory term)",
-        [](C& c, S k, S v) { c.learn_a = ParseBool(k, v); },
-        [](const C& c) { return std::string(c.LearnA() ? "true" : "false"); }}},
+       BoolKey(DIFFEOFLOW_MEMBER(learn_a),
+               "learn the latent matrix A = L L^T + eps I (unset: true with a trajectory term)",
+               [](const C& c) { return c.LearnA(); })},
       {"trajectory_weight",
-       {"REAL >= 0",
-        "weight of the trajectory loss added to the velocity or latent loss (0: none; unset: 1 for rff + lm + "
-        "velocity, else 0)",
-        [](C& c, S k, S v) { c.trajectory_weight = ParseReal(k, v, 0.0, false); },
-        [](const C& c) { return FormatReal(c.TrajectoryWeight()); }}},
+       RealKey(DIFFEOFLOW_MEMBER(trajectory_weight), 0.0, false,
+               "weight of the trajectory loss added to the velocity or latent loss (0: none; unset: 1 for rff + lm "
+               "+ velocity, else 0)",
+               std::numeric_limits<double>::max(), [](const C& c) { return c.TrajectoryWeight(); })},
       {"goal_weight",
        RealKey(DIFFEOFLOW_MEMBER(goal_weight), 0.0, false,
                "extra weight of each demo's last sample in the trajectory loss (its rollout's end)")},
       {"tikhonov",
-       {"REAL >= 0", "Tikhonov regularisation weight on |theta|^2 / 2 (unset: 1 for igk, else 1e-2)",
-        [](C& c, S k, S v) { c.tikhonov = ParseReal(k, v, 0.0, false); },
-        [](const C& c) { return FormatReal(c.Tikhonov()); }}},
+       RealKey(DIFFEOFLOW_MEMBER(tikhonov), 0.0, false,
+               "Tikhonov regularisation weight on |theta|^2 / 2 (unset: 1 for igk, else 1e-2)",
+               std::numeric_limits<double>::max(), [](const C& c) { return c.Tikhonov(); })},
       {"collocation",
        ChoiceKey(DIFFEOFLOW_MEMBER(collocation.layout), {"grid", "random"},
                  "collocation point layout on the enlarged box")},
@@ -313,7 +322,7 @@ const std::map<std::string, KeyHandler>& Handlers() {
        IntKey(DIFFEOFLOW_MEMBER(batch_blocks), 0, std::numeric_limits<int>::max(),
               "Adam minibatch size in residual blocks (0: full batch)")},
       {"seed",
-       {"UINT64", "random seed (features, initialisation, shuffling)",
+       {"UINT64", "random seed (features, initialisation, shuffling)", TomlKind::kInteger,
         [](C& c, S k, S v) {
           c.seed = ParseCheckedUnsigned(v, std::numeric_limits<std::uint64_t>::max(), "key '" + k + "'");
         },
@@ -360,33 +369,38 @@ std::string TomlValueToText(const std::string& where, const toml::node& node) {
 }
 
 std::string TomlValueToKeyText(const std::string& key, const toml::node& node, const std::string& where) {
-  const std::string& type = FitConfig::KeyType(key);
-  const auto has_prefix = [&](const char* prefix) { return type.rfind(prefix, 0) == 0; };
-  const char* expected = nullptr;
+  const KeyHandler& handler = Handler(key);
+  const char* expected = "a string";
   bool fits = false;
-  if (has_prefix("INT in") || type == "UINT64") {
-    expected = "an integer";
-    fits = node.is_integer();
-  } else if (has_prefix("REAL")) {
-    expected = "a number";
-    fits = node.is_integer() || node.is_floating_point();
-  } else if (type == "true|false") {
-    expected = "true or false";
-    fits = node.is_boolean();
-  } else if (type == "INT,INT,...") {
-    expected = "an array of integers";
-    fits = node.is_array();
-  } else if (type == "auto|NUMBERS") {
-    expected = "\"auto\" or an array of numbers";
-    fits = node.is_string() || node.is_array();
-  } else {
-    expected = "a string";
-    fits = node.is_string();
+  switch (handler.toml) {
+    case TomlKind::kInteger:
+      expected = "an integer";
+      fits = node.is_integer();
+      break;
+    case TomlKind::kNumber:
+      expected = "a number";
+      fits = node.is_integer() || node.is_floating_point();
+      break;
+    case TomlKind::kBoolean:
+      expected = "true or false";
+      fits = node.is_boolean();
+      break;
+    case TomlKind::kArray:
+      expected = "an array of integers";
+      fits = node.is_array();
+      break;
+    case TomlKind::kStringOrArray:
+      expected = "\"auto\" or an array of numbers";
+      fits = node.is_string() || node.is_array();
+      break;
+    case TomlKind::kString:
+      fits = node.is_string();
+      break;
   }
   if (!fits) {
     const char* given = node.is_string() ? "a string" : node.is_boolean() ? "a boolean"
                         : node.is_array() ? "an array" : node.is_table() ? "a table" : "a number";
-    throw InputError(where + ": expected " + expected + " (" + type + "), got " + given);
+    throw InputError(where + ": expected " + expected + " (" + handler.type + "), got " + given);
   }
   return TomlValueToText(where, node);
 }
@@ -484,7 +498,6 @@ void ApplyTomlFile(const std::string& path, FitConfig* config) {
   for (const auto& [key, node] : table) {
     const std::string name(key.str());
     try {
-      if (!Handlers().count(name)) throw InputError("unknown key '" + name + "'");
       config->SetKey(name, TomlValueToKeyText(name, node, "key '" + name + "'"));
     } catch (const InputError& error) {
       throw InputError(path + ": " + error.what());
