@@ -124,7 +124,7 @@ struct FitConfig {
   std::string warm_start = "ridge";
   double ridge_lambda = 1e-2;
   int iterations = 20;                  // lm
-  std::string linear_solver = "dense_qr";
+  std::string linear_solver = "dense_normal_cholesky";
   // lm: auto (lapack when the loaded BLAS is OpenBLAS, else eigen) | eigen |
   // lapack
   std::string dense_linear_algebra = "auto";
