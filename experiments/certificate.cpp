@@ -554,16 +554,6 @@ RolloutResult CertificateRollout(const Model& model, const Eigen::VectorXd& x0,
   return result;
 }
 
-const char* ToString(RolloutStatus status) {
-  switch (status) {
-    case RolloutStatus::kReached: return "reached";
-    case RolloutStatus::kNotReached: return "not_reached";
-    case RolloutStatus::kStuck: return "stuck";
-    case RolloutStatus::kDiverged: return "diverged";
-  }
-  return "unknown";
-}
-
 Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
                          const Eigen::VectorXd& box_upper, const CertificateOptions& options) {
   std::string error;

@@ -137,11 +137,14 @@
 // m = 900 (l = 60), RK4 K = 4 (det J from 0.002 to ~500 on the box) ~400 on
 // average against ~1400 for rk4 with dt = 0.02. Threads
 // split the grid points dynamically, one LearnedSystem each.
+#include <array>
 #include <Eigen/Core>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
+#include <string_view>
 
+#include "integrators/enum_names.hpp"
 #include "integrators/vector_field.hpp"
 #include "problems/model.hpp"
 
@@ -197,8 +200,15 @@ struct Certificate {
 nlohmann::json ToJson(const Certificate& certificate);
 
 enum class RolloutStatus { kReached, kNotReached, kStuck, kDiverged };
-// "reached", "not_reached", "stuck", "diverged".
-const char* ToString(RolloutStatus status);
+template <>
+struct EnumNames<RolloutStatus> {
+  static constexpr std::string_view kWhat = "rollout status";
+  static constexpr std::array<std::pair<RolloutStatus, std::string_view>, 4> kValues = {
+      {{RolloutStatus::kReached, "reached"},
+       {RolloutStatus::kNotReached, "not_reached"},
+       {RolloutStatus::kStuck, "stuck"},
+       {RolloutStatus::kDiverged, "diverged"}}};
+};
 
 // One rollout of section 3.
 struct RolloutResult {

@@ -6,6 +6,8 @@
 #include <limits>
 #include <sstream>
 #include <toml++/toml.h>
+#include <type_traits>
+#include <utility>
 
 #include "integrators/errors.hpp"
 #include "problems/checked_input.hpp"
@@ -159,15 +161,30 @@ KeyHandler RealKey(Access access, double min, bool strict, std::string help,
           [=](const C& c) { return FormatReal(read(c)); }};
 }
 
-template <typename Access>
-KeyHandler ChoiceKey(Access access, std::vector<std::string> choices, std::string help) {
+std::string ChoiceType(const std::vector<std::string>& choices) {
   std::string type;
   for (const auto& choice : choices) {
     if (!type.empty()) type += '|';
     type += choice;
   }
-  return {type, std::move(help), TomlKind::kString, [=](C& c, S k, S v) { access(c) = ParseChoice(k, v, choices); },
-          [=](const C& c) { return access(c); }};
+  return type;
+}
+
+template <typename Access>
+KeyHandler ChoiceKey(Access access, std::vector<std::string> choices, std::string help) {
+  return {ChoiceType(choices), std::move(help), TomlKind::kString,
+          [=](C& c, S k, S v) { access(c) = ParseChoice(k, v, choices); }, [=](const C& c) { return access(c); }};
+}
+
+// A key whose values are the names of an enum (integrators/enum_names.hpp):
+// its choices, its parse and its read-back all come from the enum's table.
+template <typename Access>
+KeyHandler EnumKey(Access access, std::string help) {
+  using Enum = std::remove_cvref_t<decltype(access(std::declval<C&>()))>;
+  const std::vector<std::string> choices = EnumValueNames<Enum>();
+  return {ChoiceType(choices), std::move(help), TomlKind::kString,
+          [=](C& c, S k, S v) { access(c) = FromString<Enum>(ParseChoice(k, v, choices)); },
+          [=](const C& c) { return ToString(access(c)); }};
 }
 
 template <typename Access, typename Read = Access>
@@ -228,7 +245,7 @@ const std::map<std::string, KeyHandler>& Handlers() {
               [](const C& c) { return c.Features(); })},
       {"width", RealKey(DIFFEOFLOW_MEMBER(width), 0.0, true, "kernel width l")},
       {"rff_frequencies",
-       ChoiceKey(DIFFEOFLOW_MEMBER(rff_frequencies), {"kernel-exp-minus-l", "seed-document"},
+       EnumKey(DIFFEOFLOW_MEMBER(rff_frequencies),
                  "kernel-exp-minus-l (alpha ~ N(0, 2 l I)) | seed-document (N(0, l I))")},
       {"igk_margin", RealKey(DIFFEOFLOW_MEMBER(igk_margin), 0.0, false, "IGK grid margin, fraction of the data box")},
       {"mlp_hidden",
@@ -241,8 +258,8 @@ const std::map<std::string, KeyHandler>& Handlers() {
       {"horizon", RealKey(DIFFEOFLOW_MEMBER(horizon), kMinHorizon, false, "flow time T", kMaxHorizon)},
       {"rtol", RealKey(DIFFEOFLOW_MEMBER(rtol), 0.0, true, "CVODES relative tolerance")},
       {"atol", RealKey(DIFFEOFLOW_MEMBER(atol), 0.0, true, "CVODES absolute tolerance")},
-      {"loss", ChoiceKey(DIFFEOFLOW_MEMBER(loss), {"velocity", "latent", "trajectory"},
-                          "the data loss: f against the demos' velocities, the latent system's velocities, or "
+      {"loss", EnumKey(DIFFEOFLOW_MEMBER(loss),
+                        "the data loss: f against the demos' velocities, the latent system's velocities, or "
                           "rollouts against the demos")},
       {"learn_a",
        BoolKey(DIFFEOFLOW_MEMBER(learn_a),
@@ -307,10 +324,9 @@ const std::map<std::string, KeyHandler>& Handlers() {
       {"ridge_lambda", RealKey(DIFFEOFLOW_MEMBER(ridge_lambda), 0.0, false, "ridge regularisation weight")},
       {"iterations", IntKey(DIFFEOFLOW_MEMBER(iterations), 0, kMaxIterations, "LM iterations")},
       {"linear_solver",
-       ChoiceKey(DIFFEOFLOW_MEMBER(linear_solver),
-                 {"dense_qr", "dense_normal_cholesky", "sparse_normal_cholesky", "cgnr"}, "LM linear solver")},
+       EnumKey(DIFFEOFLOW_MEMBER(linear_solver), "LM linear solver")},
       {"dense_linear_algebra",
-       ChoiceKey(DIFFEOFLOW_MEMBER(dense_linear_algebra), {"auto", "eigen", "lapack"},
+       EnumKey(DIFFEOFLOW_MEMBER(dense_linear_algebra),
                  "LM dense factorisations: auto (lapack with OpenBLAS, else eigen) | eigen (Ceres's own) | lapack "
                  "(the system's LAPACK/BLAS)")},
       {"initial_trust_region_radius",
@@ -413,7 +429,7 @@ double FitConfig::Tikhonov() const { return tikhonov.value_or(field == "igk" ? 1
 
 namespace {
 bool CombinedByDefault(const FitConfig& config) {
-  return config.field == "rff" && config.solver == "lm" && config.loss == "velocity";
+  return config.field == "rff" && config.solver == "lm" && config.loss == Loss::kVelocity;
 }
 }  // namespace
 
@@ -451,7 +467,7 @@ void FitConfig::Validate() const {
   }
   if (solver == "ridge") {
     if (field == "mlp") throw InputError("solver 'ridge' needs a linear field (field = rff or igk)");
-    if (integrator != "euler" || steps != 1 || loss != "latent") {
+    if (integrator != "euler" || steps != 1 || loss != Loss::kLatent) {
       throw InputError(
           "solver 'ridge' is the closed form of the latent loss through one Euler step: "
           "set integrator = euler, steps = 1, loss = latent");
@@ -474,11 +490,11 @@ void FitConfig::Validate() const {
                      "barrier: set barrier_rounds > 0, barrier_schedule = from_start or "
                      "barrier_weight = 0");
   }
-  if (TrajectoryWeight() > 0.0 && loss == "trajectory") {
+  if (TrajectoryWeight() > 0.0 && loss == Loss::kTrajectory) {
     throw InputError("trajectory_weight adds the trajectory loss to the velocity or latent loss; "
                      "with loss = trajectory leave it at 0");
   }
-  if (goal_weight > 0.0 && loss != "trajectory" && !(TrajectoryWeight() > 0.0)) {
+  if (goal_weight > 0.0 && loss != Loss::kTrajectory && !(TrajectoryWeight() > 0.0)) {
     throw InputError("goal_weight weights the trajectory loss's last samples: it needs loss = "
                      "trajectory or trajectory_weight > 0");
   }

@@ -19,6 +19,9 @@
 
 #include "problems/collocation.hpp"
 #include "problems/demonstration_file.hpp"
+#include "problems/demonstration_fit_problem.hpp"
+#include "problems/rff_field.hpp"
+#include "solvers/levenberg_marquardt_solver.hpp"
 
 namespace diffeoflow {
 
@@ -41,7 +44,7 @@ struct FitConfig {
   std::optional<int> features;
   double width = 60.0;                  // kernel width l
   // kernel-exp-minus-l: alpha ~ N(0, 2 l I); seed-document: N(0, l I)
-  std::string rff_frequencies = "kernel-exp-minus-l";
+  RffConvention rff_frequencies = RffConvention::kKernelExpMinusL;
   double igk_margin = 0.1;              // grid margin, fraction of the data box
   std::vector<int> mlp_hidden = {50, 50};
 
@@ -57,7 +60,7 @@ struct FitConfig {
   double atol = 1e-9;                   // cvodes
 
   // Loss and latent dynamics.
-  std::string loss = "velocity";        // velocity | latent | trajectory
+  Loss loss = Loss::kVelocity;
   // Learn A = L L^T + eps I; unset, LearnA().
   std::optional<bool> learn_a;
   // Weight of the trajectory loss R3 added to the velocity (or latent) loss;
@@ -124,10 +127,10 @@ struct FitConfig {
   std::string warm_start = "ridge";
   double ridge_lambda = 1e-2;
   int iterations = 20;                  // lm
-  std::string linear_solver = "dense_normal_cholesky";
+  LinearSolverType linear_solver = LinearSolverType::kDenseNormalCholesky;
   // lm: auto (lapack when the loaded BLAS is OpenBLAS, else eigen) | eigen |
   // lapack
-  std::string dense_linear_algebra = "auto";
+  DenseLinearAlgebra dense_linear_algebra = DenseLinearAlgebra::kAuto;
   double initial_trust_region_radius = 1e4;     // lm: Ceres's 1/mu_0
   int epochs = 5000;                    // adam
   double learning_rate = 1e-3;          // adam

@@ -93,9 +93,8 @@ SolverSummary SolveFromCurrent(const FitConfig& config, const DemonstrationSet& 
   SolverOptions options;
   options.type = config.solver == "lm" ? SolverType::kLevenbergMarquardt : SolverType::kAdam;
   options.levenberg_marquardt.max_iterations = config.iterations;
-  options.levenberg_marquardt.linear_solver = LinearSolverTypeFromString(config.linear_solver);
-  options.levenberg_marquardt.dense_linear_algebra =
-      DenseLinearAlgebraFromString(config.dense_linear_algebra);
+  options.levenberg_marquardt.linear_solver = config.linear_solver;
+  options.levenberg_marquardt.dense_linear_algebra = config.dense_linear_algebra;
   options.levenberg_marquardt.initial_trust_region_radius = config.initial_trust_region_radius;
   options.levenberg_marquardt.num_threads = config.threads;
   options.adam.epochs = config.epochs;
@@ -117,7 +116,7 @@ SolverSummary SolveFromCurrent(const FitConfig& config, const DemonstrationSet& 
   const int flow_threads = options.type == SolverType::kAdam ? config.threads : 1;
   const std::unique_ptr<Flow> flow = MakeFlow(model->flow, flow_threads);
   DemonstrationFitOptions problem_options;
-  problem_options.loss = LossFromString(config.loss);
+  problem_options.loss = config.loss;
   problem_options.trajectory_weight = config.TrajectoryWeight();
   problem_options.goal_weight = config.goal_weight;
   problem_options.tikhonov = config.Tikhonov();
@@ -329,7 +328,7 @@ std::unique_ptr<VectorField> MakeField(const FitConfig& config, const Demonstrat
   const int d = demos.Dim();
   if (config.field == "rff") {
     return std::make_unique<RffField>(d, config.Features(), config.width, config.seed,
-                                      RffConventionFromString(config.rff_frequencies));
+                                      config.rff_frequencies);
   }
   if (config.field == "igk") {
     const Eigen::MatrixXd x = demos.StackedPositions();

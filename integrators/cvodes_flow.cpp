@@ -21,38 +21,6 @@
 
 namespace diffeoflow {
 
-std::string ToString(CvodesSensitivityMethod method) {
-  switch (method) {
-    case CvodesSensitivityMethod::kStaggered: return "staggered";
-    case CvodesSensitivityMethod::kSimultaneous: return "simultaneous";
-    case CvodesSensitivityMethod::kAugmented: return "augmented";
-  }
-  return "unknown";
-}
-
-CvodesSensitivityMethod CvodesSensitivityMethodFromString(const std::string& name) {
-  if (name == "staggered") return CvodesSensitivityMethod::kStaggered;
-  if (name == "simultaneous") return CvodesSensitivityMethod::kSimultaneous;
-  if (name == "augmented") return CvodesSensitivityMethod::kAugmented;
-  throw InputError("cvodes.sensitivity_method: unknown value '" + name +
-                   "' (expected staggered, simultaneous or augmented)");
-}
-
-std::string ToString(CvodesErrorNorm norm) {
-  switch (norm) {
-    case CvodesErrorNorm::kPointMax: return "point_max";
-    case CvodesErrorNorm::kBlockRms: return "block_rms";
-  }
-  return "unknown";
-}
-
-CvodesErrorNorm CvodesErrorNormFromString(const std::string& name) {
-  if (name == "point_max") return CvodesErrorNorm::kPointMax;
-  if (name == "block_rms") return CvodesErrorNorm::kBlockRms;
-  throw InputError("cvodes.error_norm: unknown value '" + name +
-                   "' (expected point_max or block_rms)");
-}
-
 bool CvodesFlowOptions::IsValid(std::string* error) const {
   auto fail = [error](const char* key, double value, const char* why) {
     if (error) {

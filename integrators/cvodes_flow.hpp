@@ -68,9 +68,12 @@
 // result) throw NumericalError naming the block's point range, the point
 // responsible when known, the time reached, and CVODES's own message; CVODES
 // never prints.
+#include <array>
 #include <Eigen/Core>
 #include <string>
+#include <string_view>
 
+#include "integrators/enum_names.hpp"
 #include "integrators/flow.hpp"
 #include "integrators/vector_field.hpp"
 
@@ -83,17 +86,25 @@ enum class CvodesSensitivityMethod {
   kAugmented,     // no CVodeSensInit: the sensitivities are appended to the
                   // state (one N_Vector, see "Augmented state" above).
 };
-std::string ToString(CvodesSensitivityMethod method);
-// Accepts "staggered", "simultaneous", "augmented"; throws InputError otherwise.
-CvodesSensitivityMethod CvodesSensitivityMethodFromString(const std::string& name);
+template <>
+struct EnumNames<CvodesSensitivityMethod> {
+  static constexpr std::string_view kWhat = "cvodes.sensitivity_method";
+  static constexpr std::array<std::pair<CvodesSensitivityMethod, std::string_view>, 3> kValues = {
+      {{CvodesSensitivityMethod::kStaggered, "staggered"},
+       {CvodesSensitivityMethod::kSimultaneous, "simultaneous"},
+       {CvodesSensitivityMethod::kAugmented, "augmented"}}};
+};
 
 enum class CvodesErrorNorm {
   kPointMax,  // max over points of the per-point WRMS norm (per-point control)
   kBlockRms,  // CVODES's WRMS norm over the whole stacked block
 };
-std::string ToString(CvodesErrorNorm norm);
-// Accepts "point_max", "block_rms"; throws InputError otherwise.
-CvodesErrorNorm CvodesErrorNormFromString(const std::string& name);
+template <>
+struct EnumNames<CvodesErrorNorm> {
+  static constexpr std::string_view kWhat = "cvodes.error_norm";
+  static constexpr std::array<std::pair<CvodesErrorNorm, std::string_view>, 2> kValues = {
+      {{CvodesErrorNorm::kPointMax, "point_max"}, {CvodesErrorNorm::kBlockRms, "block_rms"}}};
+};
 
 struct CvodesFlowOptions {
   double horizon = 2.0;        // T, signed; T < 0 integrates backwards, T = 0 is the identity

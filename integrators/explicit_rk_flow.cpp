@@ -53,27 +53,6 @@ struct Types {
 
 }  // namespace
 
-const char* ToString(RkScheme scheme) {
-  switch (scheme) {
-    case RkScheme::kEuler:
-      return "euler";
-    case RkScheme::kRk4:
-      return "rk4";
-  }
-  return "unknown";
-}
-
-bool FromString(std::string_view name, RkScheme* scheme) {
-  if (name == "euler") {
-    *scheme = RkScheme::kEuler;
-  } else if (name == "rk4") {
-    *scheme = RkScheme::kRk4;
-  } else {
-    return false;
-  }
-  return true;
-}
-
 bool ExplicitRkFlow::Options::IsValid(std::string* error) const {
   std::ostringstream message;
   if (scheme != RkScheme::kEuler && scheme != RkScheme::kRk4) {

@@ -84,6 +84,7 @@
 // are per point as before. Per thread the block workspace holds the adjoint
 // record of B points (d + 2 d^2 doubles per point and stage) plus the
 // field's batched tape.
+#include <array>
 #include <Eigen/Core>
 #include <Eigen/LU>
 #include <functional>
@@ -92,6 +93,7 @@
 #include <string_view>
 #include <vector>
 
+#include "integrators/enum_names.hpp"
 #include "integrators/flow.hpp"
 #include "integrators/vector_field.hpp"
 
@@ -99,10 +101,12 @@ namespace diffeoflow {
 
 enum class RkScheme { kEuler, kRk4 };
 
-// "euler", "rk4".
-const char* ToString(RkScheme scheme);
-// Case-sensitive inverse of ToString; false (and *scheme untouched) otherwise.
-bool FromString(std::string_view name, RkScheme* scheme);
+template <>
+struct EnumNames<RkScheme> {
+  static constexpr std::string_view kWhat = "RK scheme";
+  static constexpr std::array<std::pair<RkScheme, std::string_view>, 2> kValues = {
+      {{RkScheme::kEuler, "euler"}}};
+};
 
 // Outcome of one Newton inversion d_h(x) = z.
 struct InverseSummary {

@@ -14,22 +14,6 @@
 
 namespace diffeoflow {
 
-std::string ToString(Loss loss) {
-  switch (loss) {
-    case Loss::kVelocity: return "velocity";
-    case Loss::kLatent: return "latent";
-    case Loss::kTrajectory: return "trajectory";
-  }
-  return "unknown";
-}
-
-Loss LossFromString(const std::string& name) {
-  for (Loss loss : {Loss::kVelocity, Loss::kLatent, Loss::kTrajectory}) {
-    if (ToString(loss) == name) return loss;
-  }
-  throw InputError("unknown loss '" + name + "' (expected velocity, latent or trajectory)");
-}
-
 DemonstrationFitProblem::DemonstrationFitProblem(const DemonstrationSet& demonstrations,
                                                  const VectorField& field, const Flow& flow,
                                                  const LatentDynamics& latent,

@@ -76,11 +76,14 @@
 // points (and the goal), so blocks are independent and Ceres may evaluate
 // them concurrently: give the problem a single-threaded flow when the solver
 // uses several threads.
+#include <array>
 #include <Eigen/Core>
 #include <memory>
 #include <string>
+#include <string_view>
 #include <vector>
 
+#include "integrators/enum_names.hpp"
 #include "integrators/flow.hpp"
 #include "integrators/vector_field.hpp"
 #include "problems/collocation.hpp"
@@ -93,9 +96,12 @@ namespace diffeoflow {
 class ExplicitRkFlow;
 
 enum class Loss { kVelocity, kLatent, kTrajectory };
-std::string ToString(Loss loss);
-// "velocity" | "latent" | "trajectory"; throws InputError otherwise.
-Loss LossFromString(const std::string& name);
+template <>
+struct EnumNames<Loss> {
+  static constexpr std::string_view kWhat = "loss";
+  static constexpr std::array<std::pair<Loss, std::string_view>, 3> kValues = {
+      {{Loss::kVelocity, "velocity"}, {Loss::kLatent, "latent"}, {Loss::kTrajectory, "trajectory"}}};
+};
 
 struct DemonstrationFitOptions {
   Loss loss = Loss::kVelocity;

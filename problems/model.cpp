@@ -164,7 +164,7 @@ std::unique_ptr<VectorField> FieldFromJson(const json& node) {
     result = std::make_unique<RffField>(field.At("alpha").Matrix(kMaxFeatures, kMaxDim),
                                         field.At("beta").Vector(kMaxFeatures), field.At("l").Real(),
                                         field.At("seed").Unsigned(),
-                                        RffConventionFromString(field.At("convention").String()));
+                                        FromString<RffConvention>(field.At("convention").String()));
   } else if (type == "igk") {
     result = std::make_unique<IgkField>(field.At("centres").Matrix(kMaxFeatures, kMaxDim),
                                         field.At("l").Real());

@@ -114,22 +114,6 @@ void FusedValueAndJacobian(int d, int num_blocks, const double* packed, const do
 
 }  // namespace
 
-std::string ToString(RffConvention convention) {
-  switch (convention) {
-    case RffConvention::kKernelExpMinusL: return "kernel-exp-minus-l";
-    case RffConvention::kSeedDocument: return "seed-document";
-  }
-  return "unknown";
-}
-
-RffConvention RffConventionFromString(const std::string& name) {
-  for (RffConvention c : {RffConvention::kKernelExpMinusL, RffConvention::kSeedDocument}) {
-    if (ToString(c) == name) return c;
-  }
-  throw InputError("RFF convention: unknown value '" + name +
-                   "' (expected 'kernel-exp-minus-l' or 'seed-document')");
-}
-
 void RffField::DrawFeatures(int dim, int num_features, double l, std::uint64_t seed,
                             RffConvention convention, Eigen::MatrixXd* alpha,
                             Eigen::VectorXd* beta) {

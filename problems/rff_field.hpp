@@ -44,10 +44,13 @@
 // block j = [beta(8) | alpha(:,0)(8) .. alpha(:,d-1)(8) | W(:,0)(8) ..
 // W(:,d-1)(8)] for features 8j .. 8j+7, zero-padded past m: one contiguous
 // stream of 40 bytes per feature for d = 2 (36 kB at m = 900, inside L1).
+#include <array>
 #include <Eigen/Core>
 #include <cstdint>
 #include <string>
+#include <string_view>
 
+#include "integrators/enum_names.hpp"
 #include "problems/linear_field.hpp"
 
 namespace diffeoflow {
@@ -56,10 +59,13 @@ enum class RffConvention {
   kKernelExpMinusL,  // alpha ~ N(0, 2 l I): kernel exp(-l |s - s'|^2)
   kSeedDocument,     // alpha ~ N(0, l I):   kernel exp(-l/2 |s - s'|^2)
 };
-// "kernel-exp-minus-l" / "seed-document".
-std::string ToString(RffConvention convention);
-// Inverse of ToString; throws InputError naming the bad value.
-RffConvention RffConventionFromString(const std::string& name);
+template <>
+struct EnumNames<RffConvention> {
+  static constexpr std::string_view kWhat = "RFF convention";
+  static constexpr std::array<std::pair<RffConvention, std::string_view>, 2> kValues = {
+      {{RffConvention::kKernelExpMinusL, "kernel-exp-minus-l"},
+       {RffConvention::kSeedDocument, "seed-document"}}};
+};
 
 class RffField final : public LinearField {
  public:

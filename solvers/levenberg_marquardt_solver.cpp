@@ -13,44 +13,6 @@
 
 namespace diffeoflow {
 
-std::string ToString(LinearSolverType type) {
-  switch (type) {
-    case LinearSolverType::kDenseQr: return "dense_qr";
-    case LinearSolverType::kDenseNormalCholesky: return "dense_normal_cholesky";
-    case LinearSolverType::kSparseNormalCholesky: return "sparse_normal_cholesky";
-    case LinearSolverType::kCgnr: return "cgnr";
-  }
-  return "unknown";
-}
-
-LinearSolverType LinearSolverTypeFromString(const std::string& name) {
-  for (LinearSolverType type :
-       {LinearSolverType::kDenseQr, LinearSolverType::kDenseNormalCholesky,
-        LinearSolverType::kSparseNormalCholesky, LinearSolverType::kCgnr}) {
-    if (ToString(type) == name) return type;
-  }
-  throw InputError("linear_solver: unknown value '" + name +
-                   "' (expected dense_qr, dense_normal_cholesky, sparse_normal_cholesky, cgnr)");
-}
-
-std::string ToString(DenseLinearAlgebra library) {
-  switch (library) {
-    case DenseLinearAlgebra::kAuto: return "auto";
-    case DenseLinearAlgebra::kEigen: return "eigen";
-    case DenseLinearAlgebra::kLapack: return "lapack";
-  }
-  return "unknown";
-}
-
-DenseLinearAlgebra DenseLinearAlgebraFromString(const std::string& name) {
-  for (DenseLinearAlgebra library :
-       {DenseLinearAlgebra::kAuto, DenseLinearAlgebra::kEigen, DenseLinearAlgebra::kLapack}) {
-    if (ToString(library) == name) return library;
-  }
-  throw InputError("dense_linear_algebra: unknown value '" + name +
-                   "' (expected auto, eigen, lapack)");
-}
-
 namespace {
 // Ceres reaches LAPACK through the shared libraries the system selects, so
 // OpenBLAS is present only when it is the selected BLAS.

@@ -17,28 +17,35 @@
 //
 // On a Ceres FAILURE or USER_FAILURE theta is the last accepted iterate
 // (recorded by an iteration callback), never a rejected trial point.
+#include <array>
 #include <Eigen/Core>
 #include <string>
+#include <string_view>
 
+#include "integrators/enum_names.hpp"
 #include "problems/fit_problem.hpp"
 #include "solvers/solver_summary.hpp"
 
 namespace diffeoflow {
 
 enum class LinearSolverType {
-  kDenseQr,               // Ceres DENSE_QR (Eigen): most accurate, slowest dense path
+  kDenseQr,               // Ceres DENSE_QR: QR of the Jacobian, never squares its condition
   kDenseNormalCholesky,   // Ceres DENSE_NORMAL_CHOLESKY: J^T J + Cholesky, exact steps
   kSparseNormalCholesky,  // Ceres SPARSE_NORMAL_CHOLESKY (SuiteSparse CHOLMOD): only for
-                          // Jacobians that are actually sparse (docs/design.md §4.3; 22-50 s
-                          // per iteration on a dense 3300 x 1800 Jacobian, measured when the
-                          // toolchain was set up, not yet in results/benchmarks)
+                          // Jacobians that are actually sparse (docs/design.md §4.3; the
+                          // per-iteration costs: BM_LevenbergMarquardt_* in results/benchmarks)
   kCgnr,                  // Ceres CGNR, conjugate gradients on the normal equations,
                           // IDENTITY preconditioner; inexact steps
 };
-// "dense_qr", "dense_normal_cholesky", "sparse_normal_cholesky", "cgnr".
-std::string ToString(LinearSolverType type);
-// Inverse of ToString; throws InputError naming the bad value.
-LinearSolverType LinearSolverTypeFromString(const std::string& name);
+template <>
+struct EnumNames<LinearSolverType> {
+  static constexpr std::string_view kWhat = "linear_solver";
+  static constexpr std::array<std::pair<LinearSolverType, std::string_view>, 4> kValues = {
+      {{LinearSolverType::kDenseQr, "dense_qr"},
+       {LinearSolverType::kDenseNormalCholesky, "dense_normal_cholesky"},
+       {LinearSolverType::kSparseNormalCholesky, "sparse_normal_cholesky"},
+       {LinearSolverType::kCgnr, "cgnr"}}};
+};
 
 // The dense factorisations behind dense_qr and dense_normal_cholesky.
 enum class DenseLinearAlgebra {
@@ -48,10 +55,14 @@ enum class DenseLinearAlgebra {
   kLapack,  // LAPACK/BLAS (dgeqrf, dpotrf): whatever libblas.so.3 / liblapack.so.3 the
             // system selects; when that is OpenBLAS it runs on num_threads threads
 };
-// "auto", "eigen", "lapack".
-std::string ToString(DenseLinearAlgebra library);
-// Inverse of ToString; throws InputError naming the bad value.
-DenseLinearAlgebra DenseLinearAlgebraFromString(const std::string& name);
+template <>
+struct EnumNames<DenseLinearAlgebra> {
+  static constexpr std::string_view kWhat = "dense_linear_algebra";
+  static constexpr std::array<std::pair<DenseLinearAlgebra, std::string_view>, 3> kValues = {
+      {{DenseLinearAlgebra::kAuto, "auto"},
+       {DenseLinearAlgebra::kEigen, "eigen"},
+       {DenseLinearAlgebra::kLapack, "lapack"}}};
+};
 // kAuto made concrete for this process (eigen or lapack).
 DenseLinearAlgebra ResolveDenseLinearAlgebra(DenseLinearAlgebra library);
 

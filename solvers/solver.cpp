@@ -5,23 +5,6 @@
 
 namespace diffeoflow {
 
-std::string ToString(SolverType type) {
-  switch (type) {
-    case SolverType::kRidge: return "ridge";
-    case SolverType::kLevenbergMarquardt: return "levenberg_marquardt";
-    case SolverType::kAdam: return "adam";
-  }
-  return "unknown";
-}
-
-SolverType SolverTypeFromString(const std::string& name) {
-  for (SolverType type : {SolverType::kRidge, SolverType::kLevenbergMarquardt, SolverType::kAdam}) {
-    if (ToString(type) == name) return type;
-  }
-  throw InputError("solver: unknown value '" + name +
-                   "' (expected ridge, levenberg_marquardt, adam)");
-}
-
 bool SolverOptions::IsValid(std::string* error) const {
   switch (type) {
     case SolverType::kRidge:

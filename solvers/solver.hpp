@@ -9,9 +9,12 @@
 //                        otherwise one Gauss-Newton step, exact for any linear
 //                        problem (ridge_solver.hpp). Learning A needs a mutable
 //                        problem: call SolveRidge directly.
+#include <array>
 #include <Eigen/Core>
 #include <string>
+#include <string_view>
 
+#include "integrators/enum_names.hpp"
 #include "problems/fit_problem.hpp"
 #include "solvers/adam_solver.hpp"
 #include "solvers/levenberg_marquardt_solver.hpp"
@@ -21,10 +24,14 @@
 namespace diffeoflow {
 
 enum class SolverType { kRidge, kLevenbergMarquardt, kAdam };
-// "ridge", "levenberg_marquardt", "adam".
-std::string ToString(SolverType type);
-// Inverse of ToString; throws InputError naming the bad value.
-SolverType SolverTypeFromString(const std::string& name);
+template <>
+struct EnumNames<SolverType> {
+  static constexpr std::string_view kWhat = "solver";
+  static constexpr std::array<std::pair<SolverType, std::string_view>, 3> kValues = {
+      {{SolverType::kRidge, "ridge"},
+       {SolverType::kLevenbergMarquardt, "levenberg_marquardt"},
+       {SolverType::kAdam, "adam"}}};
+};
 
 struct SolverOptions {
   SolverType type = SolverType::kLevenbergMarquardt;

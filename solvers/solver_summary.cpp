@@ -8,28 +8,6 @@
 
 namespace diffeoflow {
 
-std::string ToString(TerminationType type) {
-  switch (type) {
-    case TerminationType::kConverged: return "converged";
-    case TerminationType::kMaxIterations: return "max_iterations";
-    case TerminationType::kDiverged: return "diverged";
-    case TerminationType::kNumericalFailure: return "numerical_failure";
-    case TerminationType::kUserFailure: return "user_failure";
-  }
-  return "unknown";
-}
-
-TerminationType TerminationTypeFromString(const std::string& name) {
-  for (TerminationType type :
-       {TerminationType::kConverged, TerminationType::kMaxIterations, TerminationType::kDiverged,
-        TerminationType::kNumericalFailure, TerminationType::kUserFailure}) {
-    if (ToString(type) == name) return type;
-  }
-  throw InputError("termination type: unknown value '" + name +
-                   "' (expected converged, max_iterations, diverged, numerical_failure, "
-                   "user_failure)");
-}
-
 bool SolverSummary::IsSolutionUsable() const {
   return termination_type == TerminationType::kConverged ||
          termination_type == TerminationType::kMaxIterations;

@@ -10,11 +10,15 @@
 // iteration 0 the initial point; Adam: every `log_every` epochs and the last;
 // ridge: one entry per alternation round). A quantity a solver does not know
 // is NaN (written as null in JSON).
+#include <array>
 #include <nlohmann/json_fwd.hpp>
 #include <functional>
 #include <limits>
 #include <string>
+#include <string_view>
 #include <vector>
+
+#include "integrators/enum_names.hpp"
 
 namespace diffeoflow {
 
@@ -25,10 +29,16 @@ enum class TerminationType {
   kNumericalFailure,  // non-finite cost/gradient, failed factorisation, Ceres FAILURE
   kUserFailure,       // a callback or the problem asked to stop (Ceres USER_FAILURE)
 };
-// "converged", "max_iterations", "diverged", "numerical_failure", "user_failure".
-std::string ToString(TerminationType type);
-// Inverse of ToString; throws InputError naming the bad value.
-TerminationType TerminationTypeFromString(const std::string& name);
+template <>
+struct EnumNames<TerminationType> {
+  static constexpr std::string_view kWhat = "termination type";
+  static constexpr std::array<std::pair<TerminationType, std::string_view>, 5> kValues = {
+      {{TerminationType::kConverged, "converged"},
+       {TerminationType::kMaxIterations, "max_iterations"},
+       {TerminationType::kDiverged, "diverged"},
+       {TerminationType::kNumericalFailure, "numerical_failure"},
+       {TerminationType::kUserFailure, "user_failure"}}};
+};
 
 struct SolverIterationLog {
   int iteration = 0;         // LM iteration, Adam epoch, ridge round

@@ -75,13 +75,13 @@ INSTANTIATE_TEST_SUITE_P(
     [](const ::testing::TestParamInfo<SolverCase>& info) { return info.param.name; });
 
 TEST(FitPipelineTest, LevenbergMarquardtLowersTheLossFromTheRidgeWarmStart) {
-  for (const std::string loss : {"velocity", "latent", "trajectory"}) {
+  for (const Loss loss : {Loss::kVelocity, Loss::kLatent, Loss::kTrajectory}) {
     FitConfig config = SmallSyntheticConfig();
     config.loss = loss;
     config.iterations = 3;
     const FitOutcome outcome = RunFit(config);
     ASSERT_TRUE(outcome.warm_start.has_value());
-    EXPECT_LT(outcome.summary.final_cost, outcome.summary.initial_cost) << loss;
+    EXPECT_LT(outcome.summary.final_cost, outcome.summary.initial_cost) << ToString(loss);
   }
 }
 
@@ -193,7 +193,7 @@ TEST(FitPipelineTest, RidgeWithSmoothnessMinimisesTheSameCostAsTheFitProblem) {
   config.solver = "ridge";
   config.integrator = "euler";
   config.steps = 1;
-  config.loss = "latent";
+  config.loss = Loss::kLatent;
   config.certify = false;
   config.collocation.points_per_dim = 8;
   config.collocation.dv_weight = 0.3;
@@ -267,7 +267,7 @@ TEST(FitPipelineTest, CombinedLossAddsTheTrajectoryTermToTheVelocityLoss) {
   config.trajectory_weight = 2.0;
   const double combined = RunFit(config).summary.initial_cost;
   config.trajectory_weight = 0.0;
-  config.loss = "trajectory";
+  config.loss = Loss::kTrajectory;
   const double trajectory_only = RunFit(config).summary.initial_cost;
   // The same warm start: the costs add, R3 with its weight.
   EXPECT_GT(trajectory_only, 0.0);

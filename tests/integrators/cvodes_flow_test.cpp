@@ -596,11 +596,11 @@ TEST(CvodesFlowTest, BadInputIsRejected) {
 TEST(CvodesFlowTest, EnumsRoundTrip) {
   for (auto m : {CvodesSensitivityMethod::kStaggered, CvodesSensitivityMethod::kSimultaneous,
                  CvodesSensitivityMethod::kAugmented})
-    EXPECT_EQ(CvodesSensitivityMethodFromString(ToString(m)), m);
+    EXPECT_EQ(FromString<CvodesSensitivityMethod>(ToString(m)), m);
   for (auto n : {CvodesErrorNorm::kPointMax, CvodesErrorNorm::kBlockRms})
-    EXPECT_EQ(CvodesErrorNormFromString(ToString(n)), n);
-  EXPECT_THROW(CvodesSensitivityMethodFromString("newton"), InputError);
-  EXPECT_THROW(CvodesErrorNormFromString("max"), InputError);
+    EXPECT_EQ(FromString<CvodesErrorNorm>(ToString(n)), n);
+  EXPECT_THROW(FromString<CvodesSensitivityMethod>("newton"), InputError);
+  EXPECT_THROW(FromString<CvodesErrorNorm>("max"), InputError);
 }
 
 }  // namespace

@@ -462,13 +462,9 @@ TEST(ExplicitRkFlowOptionsTest, ValidatesAndParses) {
   EXPECT_THROW(ExplicitRkFlow{options}, InputError);
 
   for (RkScheme scheme : {RkScheme::kEuler, RkScheme::kRk4}) {
-    RkScheme parsed = scheme == RkScheme::kEuler ? RkScheme::kRk4 : RkScheme::kEuler;
-    EXPECT_TRUE(FromString(ToString(scheme), &parsed));
-    EXPECT_EQ(parsed, scheme);
+    EXPECT_EQ(FromString<RkScheme>(ToString(scheme)), scheme);
   }
-  RkScheme untouched = RkScheme::kEuler;
-  EXPECT_FALSE(FromString("rk45", &untouched));
-  EXPECT_EQ(untouched, RkScheme::kEuler);
+  EXPECT_THROW(FromString<RkScheme>("rk45"), InputError);
 }
 
 }  // namespace

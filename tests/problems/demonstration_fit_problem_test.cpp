@@ -242,8 +242,8 @@ TEST(DemonstrationFitProblemTest, RejectsBadOptions) {
   options.trajectory_weight = 1.0;
   options.loss = Loss::kTrajectory;  // R3 twice
   EXPECT_THROW(DemonstrationFitProblem(demos, field2, flow, LatentDynamics(2), options), InputError);
-  EXPECT_THROW(LossFromString("speed"), InputError);
-  EXPECT_EQ(LossFromString("trajectory"), Loss::kTrajectory);
+  EXPECT_THROW(FromString<Loss>("speed"), InputError);
+  EXPECT_EQ(FromString<Loss>("trajectory"), Loss::kTrajectory);
 }
 
 // ---------------------------------------------------------------------------

@@ -154,9 +154,9 @@ TEST(RffField, ExplicitFeaturesRestoreTheFieldExactly) {
 
 TEST(RffField, ConventionNamesRoundTripAndBadInputThrows) {
   for (RffConvention c : {RffConvention::kKernelExpMinusL, RffConvention::kSeedDocument}) {
-    EXPECT_EQ(RffConventionFromString(ToString(c)), c);
+    EXPECT_EQ(FromString<RffConvention>(ToString(c)), c);
   }
-  EXPECT_THROW(RffConventionFromString("N(0,l)"), InputError);
+  EXPECT_THROW(FromString<RffConvention>("N(0,l)"), InputError);
   EXPECT_THROW(RffField(2, 10, 0.0, 1), InputError);
   EXPECT_THROW(RffField(2, 10, -1.0, 1), InputError);
   EXPECT_THROW(RffField(0, 10, 1.0, 1), InputError);

@@ -192,18 +192,18 @@ TEST(LevenbergMarquardtTest, LapackDenseSolversAgreeWithTheEigenPath) {
     }
   }
   for (DenseLinearAlgebra library : {DenseLinearAlgebra::kEigen, DenseLinearAlgebra::kLapack}) {
-    EXPECT_EQ(DenseLinearAlgebraFromString(ToString(library)), library);
+    EXPECT_EQ(FromString<DenseLinearAlgebra>(ToString(library)), library);
   }
-  EXPECT_THROW(DenseLinearAlgebraFromString("mkl"), InputError);
+  EXPECT_THROW(FromString<DenseLinearAlgebra>("mkl"), InputError);
 }
 
 TEST(LevenbergMarquardtTest, OptionsValidationAndNames) {
   for (LinearSolverType type :
        {LinearSolverType::kDenseQr, LinearSolverType::kDenseNormalCholesky,
         LinearSolverType::kSparseNormalCholesky, LinearSolverType::kCgnr}) {
-    EXPECT_EQ(LinearSolverTypeFromString(ToString(type)), type);
+    EXPECT_EQ(FromString<LinearSolverType>(ToString(type)), type);
   }
-  EXPECT_THROW(LinearSolverTypeFromString("cholesky"), InputError);
+  EXPECT_THROW(FromString<LinearSolverType>("cholesky"), InputError);
   LevenbergMarquardtOptions options;
   std::string error;
   EXPECT_TRUE(options.IsValid(&error));

@@ -24,11 +24,11 @@ TEST(SolverSummaryTest, TerminationNamesRoundTripAndAreDistinct) {
   for (TerminationType type : kAll) {
     const std::string name = ToString(type);
     EXPECT_TRUE(names.insert(name).second) << name;
-    EXPECT_EQ(TerminationTypeFromString(name), type) << name;
+    EXPECT_EQ(FromString<TerminationType>(name), type) << name;
   }
   EXPECT_EQ(ToString(TerminationType::kMaxIterations), "max_iterations");
   try {
-    TerminationTypeFromString("finished");
+    FromString<TerminationType>("finished");
     ADD_FAILURE() << "an unknown name was taken";
   } catch (const InputError& error) {
     EXPECT_NE(std::string(error.what()).find("finished"), std::string::npos) << error.what();

@@ -109,13 +109,13 @@ TEST(SolverSummaryTest, NamesReportAndJson) {
   for (TerminationType type :
        {TerminationType::kConverged, TerminationType::kMaxIterations, TerminationType::kDiverged,
         TerminationType::kNumericalFailure, TerminationType::kUserFailure}) {
-    EXPECT_EQ(TerminationTypeFromString(ToString(type)), type);
+    EXPECT_EQ(FromString<TerminationType>(ToString(type)), type);
   }
-  EXPECT_THROW(TerminationTypeFromString("ok"), InputError);
+  EXPECT_THROW(FromString<TerminationType>("ok"), InputError);
   for (SolverType type : {SolverType::kRidge, SolverType::kLevenbergMarquardt, SolverType::kAdam}) {
-    EXPECT_EQ(SolverTypeFromString(ToString(type)), type);
+    EXPECT_EQ(FromString<SolverType>(ToString(type)), type);
   }
-  EXPECT_THROW(SolverTypeFromString("gauss_newton"), InputError);
+  EXPECT_THROW(FromString<SolverType>("gauss_newton"), InputError);
 
   RosenbrockProblem problem;
   Eigen::VectorXd theta = Eigen::Vector2d(-1.2, 1.0);
