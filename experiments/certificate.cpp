@@ -2,7 +2,6 @@
 
 #include <Eigen/Eigenvalues>
 #include <Eigen/LU>
-#include <Eigen/SVD>
 #include <atomic>
 #include <cmath>
 #include <cstdio>
@@ -13,11 +12,8 @@
 #include "experiments/evaluation.hpp"
 #include "integrators/errors.hpp"
 #include "integrators/parallel_for.hpp"
-#include "problems/igk_field.hpp"
 #include "problems/learned_system.hpp"
-#include "problems/mlp_field.hpp"
 #include "problems/natural_gradient_system.hpp"
-#include "problems/rff_field.hpp"
 #include "problems/size_limits.hpp"
 
 namespace diffeoflow {
@@ -453,34 +449,6 @@ std::string FormatCertificateReport(const Certificate& c) {
   return out.str();
 }
 
-std::optional<double> FieldLipschitzBound(const VectorField& field) {
-  const int d = field.Dim();
-  const Eigen::VectorXd& theta = field.Parameters();
-  if (const auto* rff = dynamic_cast<const RffField*>(&field)) {
-    const int m = rff->NumFeatures();
-    double sum = 0.0;
-    for (int i = 0; i < m; ++i) {
-      sum += theta.segment(d * i, d).norm() * rff->Alpha().row(i).norm();
-    }
-    return std::sqrt(2.0 / m) * sum;
-  }
-  if (const auto* igk = dynamic_cast<const IgkField*>(&field)) {
-    double sum = 0.0;
-    for (int i = 0; i < igk->NumFeatures(); ++i) sum += theta.segment(d * i, d).norm();
-    return std::sqrt(2.0 * igk->L() / std::exp(1.0)) * sum;
-  }
-  if (const auto* mlp = dynamic_cast<const MlpField*>(&field)) {
-    const std::vector<int>& n = mlp->Layers();
-    double product = 1.0;
-    for (int l = 0; l < mlp->NumLayers(); ++l) {
-      const Eigen::Map<const Eigen::MatrixXd> W(theta.data() + mlp->LayerOffset(l), n[l + 1], n[l]);
-      product *= Eigen::JacobiSVD<Eigen::MatrixXd>(W).singularValues()(0);
-    }
-    return product;
-  }
-  return std::nullopt;
-}
-
 double StepContraction(const std::string& scheme, double h, double L) {
   if (!(h > 0.0) || !(L >= 0.0)) {
     throw InputError("StepContraction: need h > 0 and L >= 0 (h = " + FormatNumber(h) +
@@ -517,7 +485,7 @@ std::optional<int> SmallestCertifiedSteps(const VectorField& field, const std::s
     throw InputError("SmallestCertifiedSteps: max_steps must be >= 1 (got " +
                      std::to_string(max_steps) + ")");
   }
-  const std::optional<double> L = FieldLipschitzBound(field);
+  const std::optional<double> L = field.LipschitzBound();
   if (!L) return std::nullopt;
   auto certifies = [&](int K) { return StepContraction(scheme, horizon / K, *L) < 1.0; };
   if (!certifies(max_steps)) return std::nullopt;
@@ -577,7 +545,7 @@ Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
                      FormatNumber(kMaxCertificateGridPoints));
   }
   c.rollout = continuation ? "continuation" : "rk4";
-  c.lipschitz_bound = FieldLipschitzBound(*model.field);
+  c.lipschitz_bound = model.field->LipschitzBound();
   std::ostringstream why;
   if (!c.lipschitz_bound) {
     why << "no Lipschitz bound for the field '" << model.field->Name() << "'";

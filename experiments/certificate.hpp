@@ -233,16 +233,12 @@ nlohmann::json ToJson(const CertificateOptions& options);
 // ending in a newline.
 std::string FormatCertificateReport(const Certificate& certificate);
 
-// The Lipschitz bound of section 1 for RFF, IGK and MLP fields; empty for
-// other fields.
-std::optional<double> FieldLipschitzBound(const VectorField& field);
-
 // q = h Lip(Psi) of section 2 for one step of size h (> 0) of "euler" or
 // "rk4" on a field with Lipschitz constant L; throws InputError otherwise.
 double StepContraction(const std::string& scheme, double h, double L);
 
 // Section 5: the smallest K in [1, max_steps] with
-// StepContraction(scheme, horizon / K, FieldLipschitzBound(field)) < 1;
+// StepContraction(scheme, horizon / K, field.LipschitzBound()) < 1;
 // empty when the field has no bound or no such K exists. Throws InputError
 // unless scheme is "euler" or "rk4", horizon > 0 (finite) and max_steps >= 1.
 std::optional<int> SmallestCertifiedSteps(const VectorField& field, const std::string& scheme,

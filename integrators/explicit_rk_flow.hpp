@@ -105,7 +105,7 @@ template <>
 struct EnumNames<RkScheme> {
   static constexpr std::string_view kWhat = "RK scheme";
   static constexpr std::array<std::pair<RkScheme, std::string_view>, 2> kValues = {
-      {{RkScheme::kEuler, "euler"}}};
+      {{RkScheme::kEuler, "euler"}, {RkScheme::kRk4, "rk4"}}};
 };
 
 // Outcome of one Newton inversion d_h(x) = z.

@@ -19,6 +19,7 @@
 // differentiated by generic autodiff.
 #include <Eigen/Core>
 #include <memory>
+#include <optional>
 #include <string>
 
 namespace diffeoflow {
@@ -105,6 +106,12 @@ class VectorField {
   // (BatchedTapeField below), or null when the field has none. Integrators
   // that find it process points in blocks; the per-point calls stay valid.
   virtual const BatchedTapeField* Batched() const { return nullptr; }
+
+  // Optional capability: a bound on Lip(V) over all of R^d in the Euclidean
+  // norm at the current parameters, or empty when the field has none in
+  // closed form. The certificate's analytic step condition needs it
+  // (docs/design.md §5.1, the bounds in experiments/certificate.hpp).
+  virtual std::optional<double> LipschitzBound() const { return std::nullopt; }
 };
 
 // The tape of VectorField for n states at a time. A field whose per-state

@@ -100,6 +100,14 @@ IgkField::IgkField(Eigen::MatrixXd centres, double l)
 
 std::unique_ptr<VectorField> IgkField::Clone() const { return std::make_unique<IgkField>(*this); }
 
+// sqrt(2 l / e) sum_i |w_i| (experiments/certificate.hpp, section 1).
+std::optional<double> IgkField::LipschitzBound() const {
+  const int d = Dim();
+  double sum = 0.0;
+  for (int i = 0; i < NumFeatures(); ++i) sum += theta_.segment(d * i, d).norm();
+  return std::sqrt(2.0 * l_ / std::exp(1.0)) * sum;
+}
+
 std::unique_ptr<VectorField::Workspace> IgkField::NewWorkspace() const {
   return std::make_unique<IgkWorkspace>(m_, d_);
 }

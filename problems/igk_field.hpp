@@ -54,6 +54,7 @@ class IgkField final : public LinearField {
   std::string Name() const override { return "igk"; }
   std::unique_ptr<VectorField> Clone() const override;
   std::unique_ptr<VectorField::Workspace> NewWorkspace() const override;
+  std::optional<double> LipschitzBound() const override;
 
   const Eigen::MatrixXd& Centres() const { return centres_; }
   double L() const { return l_; }

@@ -1,5 +1,7 @@
 #include "problems/mlp_field.hpp"
 
+#include <Eigen/SVD>
+
 #include <algorithm>
 #include <atomic>
 #include <cmath>
@@ -107,6 +109,16 @@ MlpField::MlpField(std::vector<int> layers, std::uint64_t seed)
 }
 
 MlpField::MlpField(int dim, std::uint64_t seed) : MlpField(std::vector<int>{dim, 50, 50, dim}, seed) {}
+
+// prod_l |W_l|_2, spectral norms (experiments/certificate.hpp, section 1).
+std::optional<double> MlpField::LipschitzBound() const {
+  double product = 1.0;
+  for (int l = 0; l < NumLayers(); ++l) {
+    const Eigen::Map<const Eigen::MatrixXd> W(theta_.data() + LayerOffset(l), layers_[l + 1], layers_[l]);
+    product *= Eigen::JacobiSVD<Eigen::MatrixXd>(W).singularValues()(0);
+  }
+  return product;
+}
 
 void MlpField::SetParameters(const Eigen::Ref<const Eigen::VectorXd>& theta) {
   if (theta.size() != theta_.size()) {

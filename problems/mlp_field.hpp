@@ -66,6 +66,7 @@ class MlpField final : public VectorField, public BatchedTapeField {
   int NumParameters() const override { return static_cast<int>(theta_.size()); }
   const Eigen::VectorXd& Parameters() const override { return theta_; }
   void SetParameters(const Eigen::Ref<const Eigen::VectorXd>& theta) override;
+  std::optional<double> LipschitzBound() const override;
 
   const std::vector<int>& Layers() const { return layers_; }
   std::uint64_t Seed() const { return seed_; }

@@ -114,6 +114,14 @@ void FusedValueAndJacobian(int d, int num_blocks, const double* packed, const do
 
 }  // namespace
 
+// sqrt(2/m) sum_i |w_i| |alpha_i| (experiments/certificate.hpp, section 1).
+std::optional<double> RffField::LipschitzBound() const {
+  const int d = Dim();
+  double sum = 0.0;
+  for (int i = 0; i < NumFeatures(); ++i) sum += theta_.segment(d * i, d).norm() * alpha_.row(i).norm();
+  return std::sqrt(2.0 / NumFeatures()) * sum;
+}
+
 void RffField::DrawFeatures(int dim, int num_features, double l, std::uint64_t seed,
                             RffConvention convention, Eigen::MatrixXd* alpha,
                             Eigen::VectorXd* beta) {

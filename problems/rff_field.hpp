@@ -87,6 +87,7 @@ class RffField final : public LinearField {
   std::string Name() const override { return "rff"; }
   std::unique_ptr<VectorField> Clone() const override;
   std::unique_ptr<VectorField::Workspace> NewWorkspace() const override;
+  std::optional<double> LipschitzBound() const override;
 
   const Eigen::MatrixXd& Alpha() const { return alpha_; }
   const Eigen::VectorXd& Beta() const { return beta_; }

@@ -202,7 +202,7 @@ class LipschitzBoundTest : public ::testing::TestWithParam<std::string> {};
 
 TEST_P(LipschitzBoundTest, TheBoundBoundsDVOnAGrid) {
   const auto field = MakeBoundTestField(GetParam());
-  const std::optional<double> bound = FieldLipschitzBound(*field);
+  const std::optional<double> bound = field->LipschitzBound();
   ASSERT_TRUE(bound.has_value());
   // sup |DV| >= the Lipschitz constant's lower estimate on a fine grid.
   const double observed = MaxSpectralNormOfDV(*field, 2.0, 201);
@@ -220,7 +220,7 @@ TEST(LipschitzBoundTest, TheIgkBoundIsTightForOneKernel) {
   centre << 0.0, 0.0;
   IgkField field(centre, 20.0);
   field.SetParameters(Eigen::Vector2d(0.6, -0.8));
-  const double bound = *FieldLipschitzBound(field);
+  const double bound = *field.LipschitzBound();
   EXPECT_NEAR(bound, std::sqrt(40.0 / std::exp(1.0)), 1e-14);
   const double observed = MaxSpectralNormOfDV(field, 0.5, 401);
   // The grid may hit the maximum: allow rounding (a few ulps of exp and the
@@ -358,7 +358,7 @@ TEST(CertificateTest, AContinuationRolloutIntoAFoldIsStuckThere) {
 TEST(SmallestCertifiedStepsTest, ReturnsTheFirstCertifyingStepCount) {
   RffField field(2, 30, 6.0, 5);
   SetRandomWeights(&field, 1.0, 21);
-  const double L = *FieldLipschitzBound(field);
+  const double L = *field.LipschitzBound();
   ASSERT_GT(L * 2.0, 10.0);  // so that K = 1 does not certify and the bisection works
   for (const std::string scheme : {"euler", "rk4"}) {
     const std::optional<int> K = SmallestCertifiedSteps(field, scheme, 2.0, 100000);
@@ -380,7 +380,7 @@ TEST(SmallestCertifiedStepsTest, ReturnsTheFirstCertifyingStepCount) {
 
 TEST(SmallestCertifiedStepsTest, EmptyWithoutABoundAndThrowsOnBadInput) {
   const testing::TanhTestField tanh_field(2, 4, 7);
-  EXPECT_FALSE(FieldLipschitzBound(tanh_field).has_value());
+  EXPECT_FALSE(tanh_field.LipschitzBound().has_value());
   EXPECT_FALSE(SmallestCertifiedSteps(tanh_field, "rk4", 2.0, 100).has_value());
   RffField field(2, 30, 6.0, 5);
   EXPECT_THROW(SmallestCertifiedSteps(field, "cvodes", 2.0, 100), InputError);
