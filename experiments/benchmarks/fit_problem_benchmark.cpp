@@ -18,6 +18,11 @@
 //   BM_VelocityLossGradient_MlpForwardSensitivities
 //       the same gradient by the default J^T r from dense forward
 //       sensitivities (FitProblem::CostAndGradient), for comparison.
+//   BM_VelocityLossGradient_Rff, BM_VelocityLossGradient_Igk
+//       the same full-batch gradient (one Adam epoch) for the seed's RFF
+//       field (m = 900, l = 60) and an IGK field of 30 x 30 centres on the
+//       normalised data box (l = 60, margin 0.1), per point through the
+//       fused adjoint (no batched kernels). Argument: threads.
 // The data folder: $DIFFEOFLOW_DATA if set, else /work/shared/lasa.
 #include <benchmark/benchmark.h>
 
@@ -32,8 +37,10 @@
 #include "experiments/benchmarks/seed_flow.hpp"
 #include "integrators/explicit_rk_flow.hpp"
 #include "problems/demonstration_fit_problem.hpp"
+#include "problems/igk_field.hpp"
 #include "problems/mlp_field.hpp"
 #include "problems/natural_gradient_system.hpp"
+#include "problems/rff_field.hpp"
 #include "problems/shape_catalog.hpp"
 
 namespace diffeoflow {
@@ -45,9 +52,21 @@ std::optional<std::string> DataFolder() {
   return std::string("/work/shared/lasa");
 }
 
+enum class BenchmarkField { kMlp, kRff, kIgk };
+
+std::unique_ptr<VectorField> MakeBenchmarkField(BenchmarkField type) {
+  switch (type) {
+    case BenchmarkField::kRff: return std::make_unique<RffField>(2, 900, 60.0, 1);
+    case BenchmarkField::kIgk:
+      return std::make_unique<IgkField>(Eigen::Vector2d(-0.5, -0.5), Eigen::Vector2d(0.5, 0.5), 30, 60.0, 0.1);
+    case BenchmarkField::kMlp: break;
+  }
+  return std::make_unique<MlpField>(2, 1);
+}
+
 // batch_points < 0: the flow's default.
 void RunVelocityGradient(benchmark::State& state, bool adjoint, int threads,
-                         int batch_points = -1) {
+                         int batch_points = -1, BenchmarkField field_type = BenchmarkField::kMlp) {
   DemonstrationSet demos;
   try {
     demos = LoadShape("Angle", DataFolder());
@@ -55,13 +74,13 @@ void RunVelocityGradient(benchmark::State& state, bool adjoint, int threads,
     state.SkipWithError(error.what());
     return;
   }
-  const MlpField field(2, 1);
+  const std::unique_ptr<VectorField> field = MakeBenchmarkField(field_type);
   ExplicitRkFlow::Options flow_options = SeedFlow(threads).options();
   if (batch_points >= 0) flow_options.batch_points = batch_points;
   const ExplicitRkFlow flow(flow_options);
   DemonstrationFitOptions options;
   options.loss = Loss::kVelocity;
-  const DemonstrationFitProblem problem(demos, field, flow, LatentDynamics(2), options);
+  const DemonstrationFitProblem problem(demos, *field, flow, LatentDynamics(2), options);
   const Eigen::VectorXd theta = problem.InitialParameters();
   Eigen::VectorXd gradient(problem.NumParameters());
   double cost = 0.0;
@@ -117,6 +136,16 @@ BENCHMARK(BM_VelocityLossGradient_MlpForwardSensitivities)
     ->Iterations(2)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
+
+void BM_VelocityLossGradient_Rff(benchmark::State& state) {
+  RunVelocityGradient(state, true, static_cast<int>(state.range(0)), -1, BenchmarkField::kRff);
+}
+BENCHMARK(BM_VelocityLossGradient_Rff)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_VelocityLossGradient_Igk(benchmark::State& state) {
+  RunVelocityGradient(state, true, static_cast<int>(state.range(0)), -1, BenchmarkField::kIgk);
+}
+BENCHMARK(BM_VelocityLossGradient_Igk)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
 }  // namespace diffeoflow
