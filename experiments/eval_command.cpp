@@ -62,13 +62,14 @@ struct EvalCommandState {
   bool allow_unstable = false;
 };
 
-// The demonstration-file keys the model was fitted with, from its
-// provenance (untrusted like the rest of the file: each value goes through
-// the key's parser). The goal and the normalisation are the model's own.
-DemonstrationFileOptions FittedDemosOptions(const Model& model, const std::string& model_path) {
+// The data keys the model was fitted with (how its demonstrations were read
+// and preprocessed), from its provenance: untrusted like the rest of the
+// file, so each value goes through the key's parser; a key the provenance
+// lacks (a model older than the key) keeps its default.
+FitConfig FittedDataKeys(const Model& model, const std::string& model_path) {
   FitConfig config;
   const nlohmann::json* keys = model.provenance.contains("config") ? &model.provenance.at("config") : nullptr;
-  for (const char* key : {"demos_smoothing_window", "demos_velocities", "demos_goal_tolerance"}) {
+  for (const char* key : {"demos_smoothing_window", "demos_velocities", "demos_goal_tolerance", "lasa_downsample"}) {
     if (keys == nullptr || !keys->is_object() || !keys->contains(key)) continue;
     const nlohmann::json& value = keys->at(key);
     if (!value.is_string()) {
@@ -80,7 +81,13 @@ DemonstrationFileOptions FittedDemosOptions(const Model& model, const std::strin
       throw InputError(model_path + ": provenance.config: " + error.what());
     }
   }
-  DemonstrationFileOptions options = config.demos_options;
+  return config;
+}
+
+// The demonstration-file options of those keys, with the model's own goal
+// and normalisation.
+DemonstrationFileOptions FittedDemosOptions(const FitConfig& fitted, const Model& model) {
+  DemonstrationFileOptions options = fitted.demos_options;
   options.fixed_normalisation = model.normalisation;
   options.goal = model.normalisation.ToDataset(model.goal);
   return options;
@@ -129,18 +136,20 @@ void RunEvalCommand(EvalCommandState state) {
   if (!state.demos_path.empty() && !state.data_dir.empty()) {
     throw InputError("eval: give --data (a LASA folder) or --demos (a demonstration file), not both");
   }
+  const FitConfig fitted = FittedDataKeys(model, state.model_path);
   DemonstrationSet demos;
   if (!state.demos_path.empty()) {
-    demos = LoadDemonstrationFile(state.demos_path, FittedDemosOptions(model, state.model_path));
+    demos = LoadDemonstrationFile(state.demos_path, FittedDemosOptions(fitted, model));
     demos.goal = model.goal;  // the model's own, not its round trip through the units
   } else {
-    const std::string fitted = FittedDemosFile(model);
-    if (!fitted.empty()) {
-      throw InputError(state.model_path + ": fitted to the demonstration file '" + fitted +
+    const std::string fitted_file = FittedDemosFile(model);
+    if (!fitted_file.empty()) {
+      throw InputError(state.model_path + ": fitted to the demonstration file '" + fitted_file +
                        "'; pass --demos FILE (eval reads no path stored in a model file)");
     }
     demos = LoadShape(model.shape,
-                      state.data_dir.empty() ? std::nullopt : std::optional<std::string>(state.data_dir));
+                      state.data_dir.empty() ? std::nullopt : std::optional<std::string>(state.data_dir),
+                      fitted.lasa_options);
   }
   if (model.provenance.contains("data_sha256") &&
       model.provenance["data_sha256"] != DataSha256(demos)) {

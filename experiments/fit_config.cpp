@@ -209,6 +209,9 @@ const std::map<std::string, KeyHandler>& Handlers() {
                  [](C& c, S, S v) { c.shape = v; },
                  [](const C& c) { return c.demos.empty() ? c.shape : std::string(); }}},
       {"data", TextKey(DIFFEOFLOW_MEMBER(data_dir), "DIR", "folder with the LASA .mat files")},
+      {"lasa_downsample",
+       IntKey(DIFFEOFLOW_MEMBER(lasa_options.downsample), 1, kMaxLasaDownsample,
+              "LASA shapes: keep every q-th raw sample before smoothing (the reference preprocessing: 4)")},
       {"demos", TextKey(DIFFEOFLOW_MEMBER(demos), "FILE",
                         "your own demonstrations, read instead of a shape: CSV (demo,t,x1..xd[,xdot1..xdotd]) "
                         "or NumPy .npz (arrays demo, t, x[, xdot])")},
@@ -464,6 +467,12 @@ void FitConfig::Validate() const {
   demos_options.Validate();
   if (!demos.empty() && !shape.empty() && shape != FitConfig().shape) {
     throw InputError("keys 'shape' and 'demos': give one (demos reads your file in place of a shape)");
+  }
+  if (lasa_options.downsample != LasaPreprocessingOptions().downsample &&
+      (!demos.empty() || shape == FitConfig().shape)) {
+    std::string message = "key 'lasa_downsample' applies to the LASA shapes only, not to ";
+    message.append(demos.empty() ? "the synthetic shape" : "a demonstration file (subsample the file itself)");
+    throw InputError(message);
   }
   if (solver == "ridge") {
     if (field == "mlp") throw InputError("solver 'ridge' needs a linear field (field = rff or igk)");

@@ -20,6 +20,7 @@
 #include "problems/collocation.hpp"
 #include "problems/demonstration_file.hpp"
 #include "problems/demonstration_fit_problem.hpp"
+#include "problems/preprocessing.hpp"
 #include "problems/rff_field.hpp"
 #include "solvers/levenberg_marquardt_solver.hpp"
 
@@ -29,6 +30,9 @@ struct FitConfig {
   // Data.
   std::string shape = "synthetic";
   std::string data_dir;  // empty: --data, DIFFEOFLOW_DATA, then data/lasa
+  // LASA shapes only (problems/preprocessing.hpp): key lasa_downsample
+  // (every q-th raw sample; the reference keeps every 4th) sets downsample.
+  LasaPreprocessingOptions lasa_options;
   // Your own demonstrations (problems/demonstration_file.hpp): a CSV or .npz
   // file read instead of `shape`, which then must stay unset. Keys
   // demos_smoothing_window, demos_velocities, demos_goal (auto: the mean of

@@ -411,7 +411,7 @@ FitOutcome RunFit(const FitConfig& config, const FitObserver& observer) {
   if (!config.demos.empty()) {
     return RunFit(config, LoadDemonstrationFile(config.demos, config.demos_options), observer);
   }
-  return RunFit(config, LoadShape(config.shape, DataDir(config)), observer);
+  return RunFit(config, LoadShape(config.shape, DataDir(config), config.lasa_options), observer);
 }
 
 FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations, const FitObserver& observer) {

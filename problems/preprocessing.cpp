@@ -48,11 +48,15 @@ DemonstrationSet PreprocessLasa(const std::vector<RawDemonstration>& raw, const 
   const int q = options.downsample;
   const Eigen::Index d = raw.front().pos.rows();
   if (raw.front().t.size() < 2) throw InputError(DemoContext(source, 0) + ": fewer than 2 time stamps");
-  const double dt = LasaTimeStep(raw.front().t(0), raw.front().t(1), q);
-  if (!(dt > 0.0)) {
-    throw InputError(DemoContext(source, 0) + ": time step " + std::to_string(dt) + " = round(" +
-                     std::to_string(q) + " * (t[1] - t[0]), 2) is not positive");
+  // The reference rounds its step to 2 decimals, which at q = 4 is the
+  // LASA step to within rounding but at another q would not scale with q
+  // (0.01 stays 0.01 at q = 2): the step is the reference's, scaled.
+  const double reference_dt = LasaTimeStep(raw.front().t(0), raw.front().t(1), kReferenceDownsample);
+  if (!(reference_dt > 0.0)) {
+    throw InputError(DemoContext(source, 0) + ": time step " + std::to_string(reference_dt) + " = round(" +
+                     std::to_string(kReferenceDownsample) + " * (t[1] - t[0]), 2) is not positive");
   }
+  const double dt = reference_dt * q / kReferenceDownsample;
 
   std::vector<Eigen::MatrixXd> kept(raw.size());
   for (size_t i = 0; i < raw.size(); ++i) {

@@ -4,7 +4,8 @@
 // normalised DemonstrationSet.
 //
 // Per shape, with q = downsample (4), p = polynomial order (3):
-//   dt = round(q (t_1 - t_0), 2 decimals)     from the FIRST demo only
+//   dt = round(4 (t_1 - t_0), 2 decimals) q/4  from the FIRST demo only
+//                                           (the reference's: q = 4)
 // Per demo (d x N raw positions):
 //   y      = pos(:, 0:q:N)                     n = ceil(N / q) samples
 //   w      = 2 floor(floor(25 n / 150) / 2) + 1                 (41 for n = 250)
@@ -38,8 +39,11 @@ struct RawDemonstration {
   Eigen::MatrixXd pos;  // d x N positions
 };
 
+// The reference's q; its time step is rounded at this q (below).
+inline constexpr int kReferenceDownsample = 4;
+
 struct LasaPreprocessingOptions {
-  int downsample = 4;          // keep every q-th sample
+  int downsample = kReferenceDownsample;  // keep every q-th sample
   int polynomial_order = 3;    // Savitzky-Golay order
   int start_cut = 10;          // samples dropped after the first smoothing
   int end_cut = 5;

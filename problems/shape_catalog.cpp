@@ -54,7 +54,8 @@ std::string ResolveLasaFolder(const std::optional<std::string>& data_dir) {
   return folder;
 }
 
-DemonstrationSet LoadShape(const std::string& name, const std::optional<std::string>& data_dir) {
+DemonstrationSet LoadShape(const std::string& name, const std::optional<std::string>& data_dir,
+                           const LasaPreprocessingOptions& options) {
   if (name == kSyntheticShapeName) return SyntheticProblem::Demonstrations();
   const LasaShape* shape = FindLasaShape(name);
   if (shape == nullptr) {
@@ -63,7 +64,7 @@ DemonstrationSet LoadShape(const std::string& name, const std::optional<std::str
     throw InputError("unknown shape '" + name + "' (known shapes: " + known + ")");
   }
   const fs::path file = fs::path(ResolveLasaFolder(data_dir)) / (shape->name + ".mat");
-  return LoadLasaFile(file.string(), shape->name, shape->multi_pattern);
+  return LoadLasaFile(file.string(), shape->name, shape->multi_pattern, options);
 }
 
 ShapeInfo DescribeShape(const DemonstrationSet& set) {

@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "problems/demonstrations.hpp"
+#include "problems/preprocessing.hpp"
 
 namespace diffeoflow {
 
@@ -39,9 +40,11 @@ std::vector<std::string> ShapeNames();
 // hold the dataset.
 std::string ResolveLasaFolder(const std::optional<std::string>& data_dir);
 
-// Loads and preprocesses one shape. Unknown names and every file problem
-// throw InputError.
-DemonstrationSet LoadShape(const std::string& name, const std::optional<std::string>& data_dir);
+// Loads and preprocesses one shape (LASA shapes with options; the synthetic
+// shape has no preprocessing). Unknown names and every file problem throw
+// InputError.
+DemonstrationSet LoadShape(const std::string& name, const std::optional<std::string>& data_dir,
+                           const LasaPreprocessingOptions& options = LasaPreprocessingOptions());
 
 ShapeInfo DescribeShape(const DemonstrationSet& set);
 

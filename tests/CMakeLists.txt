@@ -41,7 +41,7 @@ foreach(source ${DIFFEOFLOW_TEST_SOURCES})
     target_compile_definitions(${name} PRIVATE DIFFEOFLOW_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
   endif()
   # Tests that write their own (broken) MAT files need matio's write API.
-  if(name STREQUAL "lasa_dataset_test" OR name STREQUAL "data_command_test")
+  if(name STREQUAL "lasa_dataset_test" OR name STREQUAL "data_command_test" OR name STREQUAL "eval_command_test")
     target_link_libraries(${name} PRIVATE PkgConfig::MATIO ZLIB::ZLIB)
   endif()
   # The LASA data is never shipped; tests that need it read it from here.

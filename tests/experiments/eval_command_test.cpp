@@ -16,8 +16,9 @@
 
 #include "problems/model.hpp"
 #include "problems/shape_catalog.hpp"
-#include "tests/support/random_rff_model.hpp"
 #include "tests/support/cli.hpp"
+#include "tests/support/lasa_mat_writer.hpp"
+#include "tests/support/random_rff_model.hpp"
 
 namespace diffeoflow {
 namespace {
@@ -56,6 +57,34 @@ nlohmann::json ReadJson(const std::string& path) {
   std::ifstream file(path);
   EXPECT_TRUE(file.good()) << path;
   return nlohmann::json::parse(file);
+}
+
+// eval reads the shape as the model was fitted to it: a model whose
+// provenance says lasa_downsample = 2 is scored on every 2nd raw sample,
+// not on the default every 4th, and a bad value there is named.
+TEST(EvalCommandTest, ReadsTheShapeWithTheModelsDownsampling) {
+  const fs::path dir = testing::FreshTempDir("eval_downsample");
+  testing::WriteLasaLikeMat((dir / "Line.mat").string(), testing::LasaLikeDemos(3, 1000));
+  LasaPreprocessingOptions every_2nd;
+  every_2nd.downsample = 2;
+  const DemonstrationSet demos = LoadShape("Line", dir.string(), every_2nd);
+  ASSERT_NE(demos.NumPoints(), LoadShape("Line", dir.string()).NumPoints());
+  Model model = testing::RandomRffModel(demos, 0.02, "rk4", 4);
+  model.provenance = {{"config", {{"lasa_downsample", "2"}}}};
+  const std::string model_path = TempPath("downsample.json");
+  std::ofstream(model_path) << model.ToJson().dump();
+  const CliResult eval = RunCli("eval " + model_path + " --data " + dir.string() + " --no-certify");
+  ASSERT_EQ(eval.exit_code, 0) << eval.out << eval.err;
+  EXPECT_NE(eval.out.find("(3 demos, " + std::to_string(demos.NumPoints()) + " points)"), std::string::npos)
+      << eval.out;
+
+  model.provenance = {{"config", {{"lasa_downsample", "0"}}}};
+  std::ofstream(model_path) << model.ToJson().dump();
+  const CliResult bad = RunCli("eval " + model_path + " --data " + dir.string() + " --no-certify");
+  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_NE(bad.err.find(model_path + ": provenance.config"), std::string::npos) << bad.err;
+  EXPECT_NE(bad.err.find("lasa_downsample"), std::string::npos) << bad.err;
+  fs::remove_all(dir);
 }
 
 TEST(EvalCommandTest, WritesTheCertificateAndAFigure) {

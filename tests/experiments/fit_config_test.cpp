@@ -16,6 +16,7 @@
 #include "experiments/fit_config.hpp"
 #include "integrators/errors.hpp"
 #include "tests/support/cli.hpp"
+#include "tests/support/error_of.hpp"
 
 namespace diffeoflow {
 namespace {
@@ -98,6 +99,7 @@ TEST(FitConfigTest, EveryKeySetsItsOwnValueAndNoOther) {
       {"features", "30"}, {"field", "mlp"}, {"goal_weight", "4"},
       {"holdout", "leave_one_out"}, {"horizon", "1.5"}, {"igk_margin", "0.25"},
       {"initial_trust_region_radius", "2"}, {"integrator", "cvodes"}, {"iterations", "3"},
+      {"lasa_downsample", "2"},
       {"learn_a", "false"}, {"learning_rate", "0.5"}, {"linear_solver", "cgnr"},
       {"loss", "trajectory"}, {"max_steps", "9"}, {"mlp_hidden", "8,6,4"},
       {"rff_frequencies", "seed-document"}, {"ridge_lambda", "0.25"}, {"rtol", "0.001"},
@@ -129,6 +131,23 @@ TEST(FitConfigTest, EveryKeySetsItsOwnValueAndNoOther) {
     EXPECT_EQ(copy.ToMap(), changed) << key;
   }
   EXPECT_EQ(other.size(), defaults.size()) << "a test value for a key that does not exist";
+}
+
+TEST(FitConfigTest, LasaDownsampleIsForLasaShapesOnly) {
+  FitConfig lasa;
+  lasa.shape = "Angle";
+  lasa.SetKey("lasa_downsample", "2");
+  EXPECT_NO_THROW(lasa.Validate());
+  EXPECT_EQ(lasa.lasa_options.downsample, 2);
+  FitConfig own = lasa;
+  own.shape = FitConfig().shape;
+  own.demos = "my/demos.csv";
+  EXPECT_NE(testing::ErrorOf([&] { own.Validate(); }).find("'lasa_downsample'"), std::string::npos);
+  FitConfig synthetic;
+  synthetic.SetKey("lasa_downsample", "8");
+  EXPECT_NE(testing::ErrorOf([&] { synthetic.Validate(); }).find("synthetic"), std::string::npos);
+  EXPECT_THROW(FitConfig().SetKey("lasa_downsample", "0"), InputError);
+  EXPECT_THROW(FitConfig().SetKey("lasa_downsample", "17"), InputError);
 }
 
 // The plain fit's objective (results/accuracy) applies where it was studied:

@@ -22,6 +22,7 @@
 #include "integrators/errors.hpp"
 #include "problems/preprocessing.hpp"
 #include "problems/shape_catalog.hpp"
+#include "problems/size_limits.hpp"
 #include "tests/support/lasa_mat_writer.hpp"
 
 namespace diffeoflow {
@@ -277,6 +278,28 @@ TEST(LasaDatasetTest, BrokenFilesGiveOneClearError) {
       std::printf("  %-24s %s\n", c.name.c_str(), message.c_str());
     }
   }
+  fs::remove_all(dir);
+}
+
+// lasa_downsample reaches the preprocessing: every 2nd raw sample gives
+// about twice the samples per demo of every 4th, at half the time step, and
+// every 16th (the largest the key allows) still preprocesses.
+TEST(LasaDatasetTest, LoadShapeTakesTheDownsampling) {
+  const auto dir = FreshTempDir("lasa_downsample");
+  WriteLasaLikeMat((dir / "Line.mat").string(), LasaLikeDemos(3, 1000));
+  const DemonstrationSet every_4th = LoadShape("Line", dir.string());
+  LasaPreprocessingOptions options;
+  options.downsample = 2;
+  const DemonstrationSet every_2nd = LoadShape("Line", dir.string(), options);
+  ASSERT_EQ(every_2nd.demos.size(), every_4th.demos.size());
+  EXPECT_NEAR(every_2nd.dt, every_4th.dt / 2, 1e-12);
+  for (size_t i = 0; i < every_4th.demos.size(); ++i) {
+    const double ratio = static_cast<double>(every_2nd.demos[i].x.cols()) / every_4th.demos[i].x.cols();
+    EXPECT_GT(ratio, 1.8) << "demo " << i;
+    EXPECT_LT(ratio, 2.2) << "demo " << i;
+  }
+  options.downsample = kMaxLasaDownsample;
+  EXPECT_GT(LoadShape("Line", dir.string(), options).NumPoints(), 0);
   fs::remove_all(dir);
 }
 
