@@ -249,7 +249,7 @@ const std::map<std::string, KeyHandler>& Handlers() {
       {"width", RealKey(DIFFEOFLOW_MEMBER(width), 0.0, true, "kernel width l")},
       {"rff_frequencies",
        EnumKey(DIFFEOFLOW_MEMBER(rff_frequencies),
-                 "kernel-exp-minus-l (alpha ~ N(0, 2 l I)) | seed-document (N(0, l I))")},
+               "kernel-exp-minus-l (alpha ~ N(0, 2 l I)) | seed-document (N(0, l I))")},
       {"igk_margin", RealKey(DIFFEOFLOW_MEMBER(igk_margin), 0.0, false, "IGK grid margin, fraction of the data box")},
       {"mlp_hidden",
        {"INT,INT,...", "MLP hidden layer sizes, comma separated", TomlKind::kArray,
@@ -263,7 +263,7 @@ const std::map<std::string, KeyHandler>& Handlers() {
       {"atol", RealKey(DIFFEOFLOW_MEMBER(atol), 0.0, true, "CVODES absolute tolerance")},
       {"loss", EnumKey(DIFFEOFLOW_MEMBER(loss),
                         "the data loss: f against the demos' velocities, the latent system's velocities, or "
-                          "rollouts against the demos")},
+                        "rollouts against the demos")},
       {"learn_a",
        BoolKey(DIFFEOFLOW_MEMBER(learn_a),
                "learn the latent matrix A = L L^T + eps I (unset: true with a trajectory term)",
@@ -330,8 +330,8 @@ const std::map<std::string, KeyHandler>& Handlers() {
        EnumKey(DIFFEOFLOW_MEMBER(linear_solver), "LM linear solver")},
       {"dense_linear_algebra",
        EnumKey(DIFFEOFLOW_MEMBER(dense_linear_algebra),
-                 "LM dense factorisations: auto (lapack with OpenBLAS, else eigen) | eigen (Ceres's own) | lapack "
-                 "(the system's LAPACK/BLAS)")},
+               "LM dense factorisations: auto (lapack with OpenBLAS, else eigen) | eigen (Ceres's own) | lapack "
+               "(the system's LAPACK/BLAS)")},
       {"initial_trust_region_radius",
        RealKey(DIFFEOFLOW_MEMBER(initial_trust_region_radius), 0.0, true,
                "LM's first trust-region radius (1 / mu_0); too large and the first steps are rejected", 1e16)},

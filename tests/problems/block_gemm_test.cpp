@@ -2,8 +2,9 @@
 
 #include <gtest/gtest.h>
 
-#include <random>
 #include <vector>
+
+#include "tests/support/random_values.hpp"
 
 namespace diffeoflow {
 namespace {
@@ -26,13 +27,7 @@ void Reference(int m, int n, int k, const std::vector<double>& a, int lda,
   }
 }
 
-std::vector<double> Random(size_t size, unsigned seed) {
-  std::mt19937_64 rng(seed);
-  std::uniform_real_distribution<double> uniform(-1.0, 1.0);
-  std::vector<double> x(size);
-  for (double& v : x) v = uniform(rng);
-  return x;
-}
+using testing::RandomValues;
 
 struct GemmCase {
   int m, n, k;
@@ -45,10 +40,10 @@ TEST_P(BlockGemmTest, FollowsTheDocumentedSummationOrder) {
   const GemmCase g = GetParam();
   const int lda = g.m + 8, ldc = g.m + 16;  // leading dimensions beyond m
   const int ldb = (g.transposed_b ? g.n : g.k) + 3;
-  const std::vector<double> a = Random(static_cast<size_t>(lda) * g.k, 1);
-  const std::vector<double> b = Random(static_cast<size_t>(ldb) * (g.transposed_b ? g.k : g.n), 2);
+  const std::vector<double> a = RandomValues(static_cast<size_t>(lda) * g.k, 1);
+  const std::vector<double> b = RandomValues(static_cast<size_t>(ldb) * (g.transposed_b ? g.k : g.n), 2);
   const int b_row = g.transposed_b ? ldb : 1, b_col = g.transposed_b ? 1 : ldb;
-  std::vector<double> c = Random(static_cast<size_t>(ldc) * g.n, 3);
+  std::vector<double> c = RandomValues(static_cast<size_t>(ldc) * g.n, 3);
   std::vector<double> expected = c;
   const std::vector<double> c0 = c;
   Reference(g.m, g.n, g.k, a, lda, b, b_row, b_col, expected, ldc, g.accumulate);

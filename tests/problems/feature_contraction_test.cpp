@@ -9,19 +9,14 @@
 
 #include <gtest/gtest.h>
 
-#include <random>
 #include <vector>
+
+#include "tests/support/random_values.hpp"
 
 namespace diffeoflow {
 namespace {
 
-std::vector<double> Random(size_t n, unsigned seed) {
-  std::mt19937_64 rng(seed);
-  std::uniform_real_distribution<double> uniform(-1.0, 1.0);
-  std::vector<double> values(n);
-  for (double& value : values) value = uniform(rng);
-  return values;
-}
+using testing::RandomValues;
 
 // The documented order, written out.
 void Reference(int d, int m, const std::vector<double>& theta, const std::vector<double>& p,
@@ -55,9 +50,9 @@ TEST(FeatureContractionTest, FollowsTheDocumentedSummationOrderForEveryDimension
   for (int d : {1, 2, 3, 4, 5}) {
     for (int m : {1, 3, 4, 7, 64, 301}) {
       SCOPED_TRACE("d = " + std::to_string(d) + ", m = " + std::to_string(m));
-      const auto theta = Random(static_cast<size_t>(d) * m, 1);
-      const auto p = Random(m, 2), q = Random(m, 3);
-      const auto X = Random(static_cast<size_t>(m) * d, 4);
+      const auto theta = RandomValues(static_cast<size_t>(d) * m, 1);
+      const auto p = RandomValues(m, 2), q = RandomValues(m, 3);
+      const auto X = RandomValues(static_cast<size_t>(m) * d, 4);
       const double scale_v = 0.7, scale_dv = -1.3;
       std::vector<double> v(d), DV(d * d), v_ref(d), DV_ref(d * d);
       ContractFeatures(d, m, theta.data(), p.data(), q.data(), X.data(), scale_v, scale_dv, v.data(),
@@ -71,7 +66,7 @@ TEST(FeatureContractionTest, FollowsTheDocumentedSummationOrderForEveryDimension
 
 TEST(FeatureContractionTest, WithoutDVOnlyVIsWritten) {
   const int d = 2, m = 9;
-  const auto theta = Random(d * m, 5), p = Random(m, 6), q = Random(m, 7), X = Random(m * d, 8);
+  const auto theta = RandomValues(d * m, 5), p = RandomValues(m, 6), q = RandomValues(m, 7), X = RandomValues(m * d, 8);
   std::vector<double> v(d), v_with(d), DV(d * d);
   ContractFeatures(d, m, theta.data(), p.data(), q.data(), X.data(), 1.0, 1.0, v.data(), nullptr);
   ContractFeatures(d, m, theta.data(), p.data(), q.data(), X.data(), 1.0, 1.0, v_with.data(), DV.data());
