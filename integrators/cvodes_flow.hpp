@@ -170,6 +170,7 @@ class CvodesFlow final : public Flow {
   explicit CvodesFlow(const CvodesFlowOptions& options);
 
   double Horizon() const override { return options_.horizon; }
+  int NumThreads() const override { return options_.num_threads; }
   const CvodesFlowOptions& options() const { return options_; }
 
   void Evaluate(const VectorField& field, const Eigen::Ref<const Eigen::MatrixXd>& x,

@@ -160,6 +160,30 @@ ExplicitRkFlow::PointWorkspace ExplicitRkFlow::NewPointWorkspace(
                         parameter_jacobian);
 }
 
+namespace {
+
+class RkPointEvaluator final : public Flow::PointEvaluator {
+ public:
+  RkPointEvaluator(const ExplicitRkFlow& flow, const VectorField& field)
+      : flow_(flow), field_(field), workspace_(flow.NewPointWorkspace(field)) {}
+
+  void Evaluate(const double* x, double* z, double* J) override {
+    flow_.EvaluatePoint(field_, x, z, J, workspace_);
+  }
+
+ private:
+  const ExplicitRkFlow& flow_;
+  const VectorField& field_;
+  ExplicitRkFlow::PointWorkspace workspace_;
+};
+
+}  // namespace
+
+std::unique_ptr<Flow::PointEvaluator> ExplicitRkFlow::NewPointEvaluator(
+    const VectorField& field) const {
+  return std::make_unique<RkPointEvaluator>(*this, field);
+}
+
 void ExplicitRkFlow::CheckWorkspace(const VectorField& field, const PointWorkspace& ws) const {
   if (ws.d != field.Dim() || ws.P != field.NumParameters() ||
       ws.stage_s.cols() < options_.steps * tableau_.num_stages) {

@@ -175,6 +175,7 @@ class ExplicitRkFlow : public Flow {
 
   const Options& options() const { return options_; }
   double Horizon() const override { return options_.horizon; }
+  int NumThreads() const override { return options_.num_threads; }
   double StepSize() const { return options_.horizon / options_.steps; }
   // The same scheme run for -T: gamma_h(., -T), an O(h^p) approximation of
   // d_h^-1 (use Inverse for the exact inverse of d_h).
@@ -190,6 +191,9 @@ class ExplicitRkFlow : public Flow {
   PointWorkspace NewPointWorkspace(const VectorField& field,
                                    bool parameter_sensitivities = false,
                                    bool parameter_jacobian = false) const;
+
+  // Flow interface: EvaluatePoint with a workspace of its own, allocation-free.
+  std::unique_ptr<PointEvaluator> NewPointEvaluator(const VectorField& field) const override;
 
   // z = d_h(x) (d), and J = dd_h/dx (d x d, column-major) when J != nullptr.
   // Allocation-free.
@@ -219,38 +223,18 @@ class ExplicitRkFlow : public Flow {
   Eigen::MatrixXd Inverse(const VectorField& field,
                           const Eigen::Ref<const Eigen::MatrixXd>& z) const override;
 
-  // Reverse mode. For a scalar loss L(z, J) with cotangents z_bar = dL/dz
-  // (d x N) and J_bar = dL/dJ ((d*d) x N, FlowOutputs::J layout; pass a 0 x 0
-  // matrix when L does not depend on J):
-  //   theta_bar = sum_i (dz_i/dtheta)^T z_bar_i + (dJ_i/dtheta)^T J_bar_i   (P)
-  //   x_bar_i   = (dz_i/dx_i)^T z_bar_i + (dJ_i/dx_i)^T J_bar_i             (d x N)
-  // *theta_bar is overwritten; x_bar is filled when non-null.
+  // Flow's reverse mode: Adjoint and FusedAdjoint (flow.hpp) run per point,
+  // or on blocks of points for a field with batched kernels (header
+  // comment), with theta_bar summed in chunks so that it is bit-identical
+  // for any thread count.
+  bool HasAdjoint() const override { return true; }
   void Adjoint(const VectorField& field, const Eigen::Ref<const Eigen::MatrixXd>& x,
                const Eigen::Ref<const Eigen::MatrixXd>& z_bar,
                const Eigen::Ref<const Eigen::MatrixXd>& J_bar, Eigen::VectorXd* theta_bar,
-               Eigen::MatrixXd* x_bar = nullptr) const;
-
-  // Cotangents of one point from that point's own forward results:
-  // cotangent(thread, i, z_i, J_i, z_bar_i, J_bar_i) with z_i (d) and J_i
-  // (d x d, column-major; null unless `jacobian`) writes z_bar_i (d) and,
-  // when `jacobian`, J_bar_i (d x d, zeroed before the call). Called
-  // concurrently for different points on the flow's threads; thread is in
-  // [0, options().num_threads), so that the caller can keep per-thread
-  // scratch (no allocation per point). It must write per-point or
-  // per-thread state only. Returning false aborts the sweep.
-  using PointCotangent = std::function<bool(int thread, int point, const double* z,
-                                            const double* J, double* z_bar, double* J_bar)>;
-
-  // Adjoint for a loss whose per-point cotangents depend on (z_i, J_i)
-  // (e.g. the velocity loss, given z* beforehand), in ONE forward sweep per
-  // point: forward (recording), cotangent, reverse, instead of Evaluate
-  // followed by Adjoint (which replays the forward sweep). Same theta_bar
-  // and x_bar as Adjoint with the z_bar, J_bar that cotangent produced, and
-  // the same bit-identical-for-any-thread-count chunked sum. Returns false
-  // (theta_bar then unspecified) when cotangent returned false for a point.
+               Eigen::MatrixXd* x_bar = nullptr) const override;
   bool FusedAdjoint(const VectorField& field, const Eigen::Ref<const Eigen::MatrixXd>& x,
                     bool jacobian, const PointCotangent& cotangent, Eigen::VectorXd* theta_bar,
-                    Eigen::MatrixXd* x_bar = nullptr) const;
+                    Eigen::MatrixXd* x_bar = nullptr) const override;
 
  private:
   struct Tableau {

@@ -3,10 +3,49 @@
 #include <Eigen/LU>
 #include <cmath>
 #include <sstream>
+#include <stdexcept>
 
 #include "integrators/errors.hpp"
 
 namespace diffeoflow {
+
+namespace {
+
+class BatchPointEvaluator final : public Flow::PointEvaluator {
+ public:
+  BatchPointEvaluator(const Flow& flow, const VectorField& field) : flow_(flow), field_(field) {}
+
+  void Evaluate(const double* x, double* z, double* J) override {
+    const int d = field_.Dim();
+    FlowRequest request;
+    request.jacobian = J != nullptr;
+    flow_.Evaluate(field_, Eigen::Map<const Eigen::MatrixXd>(x, d, 1), request, &outputs_);
+    Eigen::Map<Eigen::VectorXd>(z, d) = outputs_.z.col(0);
+    if (J) Eigen::Map<Eigen::VectorXd>(J, d * d) = outputs_.J.col(0);
+  }
+
+ private:
+  const Flow& flow_;
+  const VectorField& field_;
+  FlowOutputs outputs_;
+};
+
+}  // namespace
+
+std::unique_ptr<Flow::PointEvaluator> Flow::NewPointEvaluator(const VectorField& field) const {
+  return std::make_unique<BatchPointEvaluator>(*this, field);
+}
+
+void Flow::Adjoint(const VectorField&, const Eigen::Ref<const Eigen::MatrixXd>&,
+                   const Eigen::Ref<const Eigen::MatrixXd>&, const Eigen::Ref<const Eigen::MatrixXd>&,
+                   Eigen::VectorXd*, Eigen::MatrixXd*) const {
+  throw std::logic_error("Flow::Adjoint: this flow has no reverse mode (HasAdjoint() is false)");
+}
+
+bool Flow::FusedAdjoint(const VectorField&, const Eigen::Ref<const Eigen::MatrixXd>&, bool,
+                        const PointCotangent&, Eigen::VectorXd*, Eigen::MatrixXd*) const {
+  throw std::logic_error("Flow::FusedAdjoint: this flow has no reverse mode (HasAdjoint() is false)");
+}
 
 Eigen::MatrixXd Flow::Inverse(const VectorField& field,
                               const Eigen::Ref<const Eigen::MatrixXd>& z) const {

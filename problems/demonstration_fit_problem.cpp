@@ -10,7 +10,6 @@
 #include <vector>
 
 #include "integrators/errors.hpp"
-#include "integrators/explicit_rk_flow.hpp"
 
 namespace diffeoflow {
 
@@ -311,22 +310,21 @@ bool DemonstrationFitProblem::EvaluateBlock(int block, const double* theta, doub
 
 bool DemonstrationFitProblem::CostAndGradient(const std::vector<int>& blocks, const double* theta,
                                               double* cost, double* gradient) const {
-  const auto* rk_flow = dynamic_cast<const ExplicitRkFlow*>(&flow_);
-  if (options_.loss != Loss::kVelocity || rk_flow == nullptr) {
+  if (options_.loss != Loss::kVelocity || !flow_.HasAdjoint()) {
     return FitProblem::CostAndGradient(blocks, theta, cost, gradient);
   }
   if (blocks.empty()) {
     std::vector<int> all(NumBlocks());
     std::iota(all.begin(), all.end(), 0);
-    return VelocityCostAndGradientAdjoint(all, *rk_flow, theta, cost, gradient);
+    return VelocityCostAndGradientAdjoint(all, theta, cost, gradient);
   }
-  return VelocityCostAndGradientAdjoint(blocks, *rk_flow, theta, cost, gradient);
+  return VelocityCostAndGradientAdjoint(blocks, theta, cost, gradient);
 }
 
 bool DemonstrationFitProblem::VelocityCostAndGradientAdjoint(const std::vector<int>& chosen,
-                                                             const ExplicitRkFlow& flow,
                                                              const double* theta, double* cost,
                                                              double* gradient) const {
+  const Flow& flow = flow_;
   const int d = field_->Dim();
   const int P = NumParameters();
   const int P_field = field_->NumParameters();
@@ -423,9 +421,8 @@ bool DemonstrationFitProblem::VelocityCostAndGradientAdjoint(const std::vector<i
     // z* first, so that each point's cotangent can be formed right after
     // its own forward sweep inside FusedAdjoint (one sweep per point instead
     // of Evaluate followed by Adjoint's replay).
-    ExplicitRkFlow::PointWorkspace goal_workspace = flow.NewPointWorkspace(*field);
     Eigen::VectorXd z_star(d);
-    flow.EvaluatePoint(*field, goal_.data(), z_star.data(), nullptr, goal_workspace);
+    flow.NewPointEvaluator(*field)->Evaluate(goal_.data(), z_star.data(), nullptr);
 
     // Per-point results, summed afterwards in point order (bit-identical for
     // any thread count); per-thread scratch, so no allocation per point.
@@ -435,7 +432,7 @@ bool DemonstrationFitProblem::VelocityCostAndGradientAdjoint(const std::vector<i
       Eigen::PartialPivLU<Eigen::MatrixXd> lu;
       Eigen::VectorXd e, u, g, r, u_bar;
     };
-    std::vector<Scratch> scratch(flow.options().num_threads, Scratch(d));
+    std::vector<Scratch> scratch(flow.NumThreads(), Scratch(d));
     Eigen::VectorXd point_cost = Eigen::VectorXd::Zero(n_points);
     Eigen::MatrixXd e_bar_all = Eigen::MatrixXd::Zero(d, n), u_bar_all(d, n), e_all(d, n);
     const double barrier_weight = options_.collocation.barrier_weight * collocation_scale_;

@@ -24,8 +24,9 @@
 // as trajectory blocks of their own beside the data blocks. goal_weight wg
 // adds wg/2 |r3_i,end|^2 per demonstration i (its last sample) on top.
 //
-// Gradient of R1 by reverse mode (CostAndGradient, when the flow is an
-// ExplicitRkFlow and the loss is velocity): no dz/dtheta, dJ/dtheta. With
+// Gradient of R1 by reverse mode (CostAndGradient, when the loss is
+// velocity and the flow has a reverse mode, Flow::HasAdjoint, as
+// ExplicitRkFlow does): no dz/dtheta, dJ/dtheta. With
 // e_i = z_i - z*, u_i = A e_i, g_i = J_i^-1 u_i, f_i = -g_i, r_i = xdot_i - f_i
 // and C = 1/2 sum_i |r_i|^2 (+ tikhonov/2 |theta_field|^2):
 //   g_bar_i = dC/dg_i = r_i                      (r = xdot + g)
@@ -36,14 +37,14 @@
 //   A_bar   = sum_i u_bar_i e_i^T,   dC/dl_k = <A_bar, dA/dl_k>  (learnable A)
 //   dC/dtheta_field = sum_i (dz_i/dtheta)^T z_bar_i + (dJ_i/dtheta)^T J_bar_i
 //                     + (dz*/dtheta)^T z*_bar + (the quadratic block's J^T r)
-// computed by ExplicitRkFlow::FusedAdjoint: z* first (one point), then per
+// computed by Flow::FusedAdjoint: z* first (one point), then per
 // point one forward sweep, the cotangent above from that sweep's z_i, J_i,
 // and the reverse sweep, so no dz/dtheta, dJ/dtheta ((d + d^2) x P per
 // point) is formed or stored and the forward sweep runs once; then z*_bar
 // through Adjoint for the goal alone. For a field with batched kernels
 // (MlpField) the flow runs these sweeps on blocks of points
 // (ExplicitRkFlow::Options::batch_points) with the cotangent still formed
-// point by point between them. Threads: the flow's num_threads, over
+// point by point between them. Threads: the flow's NumThreads(), over
 // points; the result is bit-identical for any thread count (per-point costs
 // and cotangent parts are summed in point order).
 // Other losses and flows use FitProblem's default J^T r.
@@ -93,8 +94,6 @@
 
 namespace diffeoflow {
 
-class ExplicitRkFlow;
-
 enum class Loss { kVelocity, kLatent, kTrajectory };
 template <>
 struct EnumNames<Loss> {
@@ -137,7 +136,8 @@ class DemonstrationFitProblem : public FitProblem {
   std::string BlockName(int block) const override;
   bool EvaluateBlock(int block, const double* theta, double* residuals,
                      double* jacobian_row_major) const override;
-  // Velocity loss through an ExplicitRkFlow: the adjoint gradient above;
+  // Velocity loss through a flow with a reverse mode (Flow::HasAdjoint):
+  // the adjoint gradient above;
   // otherwise FitProblem::CostAndGradient. Returns false (never throws for
   // numerical trouble) on a singular J, a failed flow or a non-finite result.
   bool CostAndGradient(const std::vector<int>& blocks, const double* theta, double* cost,
@@ -174,8 +174,8 @@ class DemonstrationFitProblem : public FitProblem {
                       Eigen::MatrixXd* jacobian) const;
   // The velocity loss's adjoint gradient (see header comment); chosen
   // holds block indices of any kind.
-  bool VelocityCostAndGradientAdjoint(const std::vector<int>& chosen, const ExplicitRkFlow& flow,
-                                      const double* theta, double* cost, double* gradient) const;
+  bool VelocityCostAndGradientAdjoint(const std::vector<int>& chosen, const double* theta,
+                                      double* cost, double* gradient) const;
   void EvaluateTrajectory(int demo, const VectorField& field, const LatentDynamics& latent,
                           double* residuals, Eigen::MatrixXd* jacobian) const;
 

@@ -15,7 +15,7 @@ LearnedSystem LearnedSystem::Load(const std::string& path) {
 LearnedSystem::LearnedSystem(Model model)
     : model_(std::move(model)),
       flow_(MakeFlow(model_.flow, 1)),
-      rk_flow_(dynamic_cast<const ExplicitRkFlow*>(flow_.get())),
+      point_evaluator_(flow_->NewPointEvaluator(*model_.field)),
       z_star_(Dim()),
       z_(Dim()),
       e_(Dim()),
@@ -26,22 +26,11 @@ LearnedSystem::LearnedSystem(Model model)
     range_ = model_.normalisation.max - model_.normalisation.min;
   }
   x_norm_.resize(Dim());
-  if (rk_flow_) workspace_.emplace(rk_flow_->NewPointWorkspace(*model_.field));
   Map(model_.goal.data(), z_star_.data());
 }
 
 void LearnedSystem::Map(const double* x, double* z, double* J) {
-  const int d = Dim();
-  if (rk_flow_) {
-    rk_flow_->EvaluatePoint(*model_.field, x, z, J, *workspace_);
-    return;
-  }
-  FlowRequest request;
-  request.jacobian = J != nullptr;
-  FlowOutputs out;
-  flow_->Evaluate(*model_.field, Eigen::Map<const Eigen::MatrixXd>(x, d, 1), request, &out);
-  Eigen::Map<Eigen::VectorXd>(z, d) = out.z.col(0);
-  if (J) Eigen::Map<Eigen::VectorXd>(J, d * d) = out.J.col(0);
+  point_evaluator_->Evaluate(x, z, J);
 }
 
 void LearnedSystem::VelocityInDataUnits(const double* x_data, double* f_data) {

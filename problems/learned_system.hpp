@@ -25,10 +25,9 @@
 #include <Eigen/Core>
 #include <Eigen/LU>
 #include <memory>
-#include <optional>
 #include <string>
 
-#include "integrators/explicit_rk_flow.hpp"
+#include "integrators/flow.hpp"
 #include "problems/model.hpp"
 
 namespace diffeoflow {
@@ -54,8 +53,7 @@ class LearnedSystem {
  private:
   Model model_;
   std::unique_ptr<Flow> flow_;
-  const ExplicitRkFlow* rk_flow_ = nullptr;  // flow_, when it is explicit RK
-  std::optional<ExplicitRkFlow::PointWorkspace> workspace_;
+  std::unique_ptr<Flow::PointEvaluator> point_evaluator_;  // of flow_ and model_.field
   Eigen::VectorXd z_star_;
   Eigen::VectorXd z_, e_;
   Eigen::VectorXd range_, x_norm_;  // max - min; the normalised query

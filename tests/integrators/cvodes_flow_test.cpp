@@ -8,6 +8,8 @@
 #include <Eigen/Core>
 #include <cmath>
 #include <limits>
+#include <memory>
+#include <stdexcept>
 #include <string>
 #include <unsupported/Eigen/MatrixFunctions>
 
@@ -420,6 +422,42 @@ TEST(CvodesFlowTest, ThreadCountDoesNotChangeResults) {
   options.num_threads = 3;  // more threads than cores: still identical
   CvodesFlow(options).Evaluate(field, x, Full(), &two);
   EXPECT_TRUE(one.dJ_dtheta == two.dJ_dtheta);
+}
+
+// The Flow interface's defaults: a point evaluator that is Evaluate on one
+// column, and no reverse mode. CVODES's steps depend on the block's points
+// and on whether J is integrated, so the comparison is with blocks of one
+// point and the same request (then exact equality).
+TEST(CvodesFlowTest, PointEvaluatorIsEvaluateAndThereIsNoReverseMode) {
+  const TanhTestField field(2, 6, 21, 0.8);
+  const Eigen::MatrixXd x = TestPoints(2, 5);
+  CvodesFlowOptions options;
+  options.num_threads = 2;
+  options.points_per_block = 1;
+  const CvodesFlow flow(options);
+  FlowOutputs with_J, without_J;
+  FlowRequest request;
+  flow.Evaluate(field, x, request, &with_J);
+  request.jacobian = false;
+  flow.Evaluate(field, x, request, &without_J);
+  const std::unique_ptr<Flow::PointEvaluator> evaluator = flow.NewPointEvaluator(field);
+  Eigen::Vector2d z;
+  Eigen::Matrix2d J;
+  for (int i = 0; i < x.cols(); ++i) {
+    evaluator->Evaluate(x.col(i).data(), z.data(), J.data());
+    EXPECT_EQ(z, with_J.z.col(i));
+    EXPECT_EQ(Eigen::Map<const Eigen::Vector4d>(J.data()), with_J.J.col(i));
+    evaluator->Evaluate(x.col(i).data(), z.data(), nullptr);
+    EXPECT_EQ(z, without_J.z.col(i));
+  }
+  EXPECT_EQ(flow.NumThreads(), 2);
+  EXPECT_FALSE(flow.HasAdjoint());
+  Eigen::VectorXd theta_bar;
+  EXPECT_THROW(flow.Adjoint(field, x, Eigen::MatrixXd::Zero(2, 5), Eigen::MatrixXd(), &theta_bar),
+               std::logic_error);
+  const Flow::PointCotangent cotangent = [](int, int, const double*, const double*, double*,
+                                            double*) { return true; };
+  EXPECT_THROW(flow.FusedAdjoint(field, x, true, cotangent, &theta_bar), std::logic_error);
 }
 
 // The same for the augmented state (the default method), whose blocks are

@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <memory>
 #include <random>
 #include <tuple>
 
@@ -130,6 +131,19 @@ TEST_P(ExplicitRkFlowTest, BatchLayoutAndPointApiAgree) {
     EXPECT_EQ(z, batch.z.col(i));
     EXPECT_EQ(Eigen::Map<Eigen::VectorXd>(J.data(), dd), batch.J.col(i));
   }
+  // So is the Flow interface's point evaluator, with and without J.
+  const std::unique_ptr<Flow::PointEvaluator> evaluator =
+      flow.NewPointEvaluator(field);
+  for (int i = 0; i < x.cols(); ++i) {
+    evaluator->Evaluate(x.col(i).data(), z.data(), J.data());
+    EXPECT_EQ(z, batch.z.col(i));
+    EXPECT_EQ(Eigen::Map<Eigen::VectorXd>(J.data(), dd), batch.J.col(i));
+    z.setZero();
+    evaluator->Evaluate(x.col(i).data(), z.data(), nullptr);
+    EXPECT_EQ(z, batch.z.col(i));
+  }
+  EXPECT_TRUE(flow.HasAdjoint());
+  EXPECT_EQ(flow.NumThreads(), flow.options().num_threads);
 
   // Requests leave the members they do not ask for empty.
   FlowOutputs only_z;

@@ -612,6 +612,76 @@ TEST(VelocityAdjointTest, OtherLossesKeepTheDefaultPath) {
   EXPECT_TRUE(gradient == gradient_default);
 }
 
+// An ExplicitRkFlow behind the Flow interface, with its reverse mode shown
+// or hidden, counting the reverse-mode calls: the problem must choose its
+// gradient path from the interface, not from the flow's type.
+class CountingFlow final : public Flow {
+ public:
+  CountingFlow(const ExplicitRkFlow& flow, bool show_adjoint)
+      : flow_(flow), show_adjoint_(show_adjoint) {}
+  double Horizon() const override { return flow_.Horizon(); }
+  int NumThreads() const override { return flow_.NumThreads(); }
+  void Evaluate(const VectorField& field, const Eigen::Ref<const Eigen::MatrixXd>& x,
+                const FlowRequest& request, FlowOutputs* outputs) const override {
+    flow_.Evaluate(field, x, request, outputs);
+  }
+  Eigen::MatrixXd Inverse(const VectorField& field,
+                          const Eigen::Ref<const Eigen::MatrixXd>& z) const override {
+    return flow_.Inverse(field, z);
+  }
+  bool HasAdjoint() const override { return show_adjoint_; }
+  void Adjoint(const VectorField& field, const Eigen::Ref<const Eigen::MatrixXd>& x,
+               const Eigen::Ref<const Eigen::MatrixXd>& z_bar,
+               const Eigen::Ref<const Eigen::MatrixXd>& J_bar, Eigen::VectorXd* theta_bar,
+               Eigen::MatrixXd* x_bar) const override {
+    ++reverse_calls;
+    flow_.Adjoint(field, x, z_bar, J_bar, theta_bar, x_bar);
+  }
+  bool FusedAdjoint(const VectorField& field, const Eigen::Ref<const Eigen::MatrixXd>& x,
+                    bool jacobian, const PointCotangent& cotangent, Eigen::VectorXd* theta_bar,
+                    Eigen::MatrixXd* x_bar) const override {
+    ++reverse_calls;
+    return flow_.FusedAdjoint(field, x, jacobian, cotangent, theta_bar, x_bar);
+  }
+  mutable int reverse_calls = 0;
+
+ private:
+  ExplicitRkFlow flow_;
+  bool show_adjoint_;
+};
+
+TEST(VelocityAdjointTest, TheFlowsReverseModeIsUsedWhenItHasOneAndNotOtherwise) {
+  const DemonstrationSet demos = SmallDemonstrations(2);
+  const TanhTestField field(2, 3, 9, 0.4);
+  DemonstrationFitOptions options;
+  options.tikhonov = 0.2;
+  const ExplicitRkFlow rk = AdjointTestFlow(1);
+  const CountingFlow with_adjoint(rk, true);
+  const CountingFlow without_adjoint(rk, false);
+  const DemonstrationFitProblem adjoint_problem(demos, field, with_adjoint, AdjointTestLatent(true),
+                                                options);
+  const DemonstrationFitProblem default_problem(demos, field, without_adjoint,
+                                                AdjointTestLatent(true), options);
+  const Eigen::VectorXd theta = adjoint_problem.InitialParameters();
+  const int P = adjoint_problem.NumParameters();
+  double cost_adjoint = 0.0, cost_forward = 0.0, cost_default = 0.0;
+  Eigen::VectorXd gradient_adjoint(P), gradient_forward(P), gradient_default(P);
+  ASSERT_TRUE(adjoint_problem.CostAndGradient({}, theta.data(), &cost_adjoint,
+                                              gradient_adjoint.data()));
+  EXPECT_GE(with_adjoint.reverse_calls, 1);
+  ASSERT_TRUE(default_problem.CostAndGradient({}, theta.data(), &cost_forward,
+                                              gradient_forward.data()));
+  EXPECT_EQ(without_adjoint.reverse_calls, 0);
+  // Without a reverse mode the override is exactly the default J^T r.
+  ASSERT_TRUE(default_problem.FitProblem::CostAndGradient({}, theta.data(), &cost_default,
+                                                          gradient_default.data()));
+  EXPECT_EQ(cost_forward, cost_default);
+  EXPECT_TRUE(gradient_forward == gradient_default);
+  // With one, the same gradient to rounding.
+  EXPECT_NEAR(cost_adjoint, cost_default, 1e-13 * cost_default);
+  EXPECT_LE(RelativeError(gradient_adjoint, gradient_default), 1e-10);
+}
+
 TEST(VelocityAdjointTest, ReturnsFalseOnASingularJacobianOrNonFiniteParameters) {
   // V(s) = W s + b with W = -I and one Euler step of h = 1: d(x) = h b, so
   // J = I + h W = 0 exactly at every point.
