@@ -138,10 +138,10 @@ void CheckRk4Steps(const CertificateOptions& options) {
   }
 }
 
-bool UseContinuation(const CertificateOptions& options, const std::string& integrator) {
+bool UseContinuation(const CertificateOptions& options, Integrator integrator) {
   if (options.rollout == "continuation") return true;
   if (options.rollout == "rk4") return false;
-  return integrator != "cvodes";
+  return integrator != Integrator::kCvodes;
 }
 
 // Newton on d(x) = w.target from (w.x, w.z, w.J) = the last accepted point;
@@ -395,7 +395,7 @@ std::string Certificate::VerdictLine() const {
 nlohmann::json ToJson(const Certificate& c) {
   return {{"verdict", c.verdict},
           {"verdict_line", c.VerdictLine()},
-          {"integrator", c.integrator},
+          {"integrator", ToString(c.integrator)},
           {"field", c.field},
           {"rollout", c.rollout},
           {"rollout_evaluations", c.rollout_evaluations},
@@ -435,7 +435,7 @@ std::string FormatCertificateReport(const Certificate& c) {
   };
   std::ostringstream out;
   out << c.VerdictLine() << "\n"
-      << "field " << c.field << ", integrator " << c.integrator << ", rollouts by " << c.rollout
+      << "field " << c.field << ", integrator " << ToString(c.integrator) << ", rollouts by " << c.rollout
       << "\n"
       << "lipschitz bound: " << optional(c.lipschitz_bound)
       << ", step bound h Lip(Psi): " << optional(c.step_bound)
@@ -449,34 +449,22 @@ std::string FormatCertificateReport(const Certificate& c) {
   return out.str();
 }
 
-double StepContraction(const std::string& scheme, double h, double L) {
+double StepContraction(RkScheme scheme, double h, double L) {
   if (!(h > 0.0) || !(L >= 0.0)) {
     throw InputError("StepContraction: need h > 0 and L >= 0 (h = " + FormatNumber(h) +
                      ", L = " + FormatNumber(L) + ")");
   }
-  std::vector<double> a, b;
-  if (scheme == "euler") {
-    a = {0.0};
-    b = {1.0};
-  } else if (scheme == "rk4") {
-    a = {0.0, 0.5, 0.5, 1.0};
-    b = {1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0};
-  } else {
-    throw InputError("StepContraction: no step bound for the integrator '" + scheme + "'");
-  }
+  const RkTableau tableau = TableauOf(scheme);
   double lip_k = 0.0, lip_psi = 0.0;
-  for (size_t i = 0; i < a.size(); ++i) {
-    lip_k = L * (1.0 + a[i] * h * lip_k);
-    lip_psi += b[i] * lip_k;
+  for (int i = 0; i < tableau.num_stages; ++i) {
+    lip_k = L * (1.0 + tableau.a[i] * h * lip_k);
+    lip_psi += tableau.b[i] * lip_k;
   }
   return h * lip_psi;
 }
 
-std::optional<int> SmallestCertifiedSteps(const VectorField& field, const std::string& scheme,
+std::optional<int> SmallestCertifiedSteps(const VectorField& field, RkScheme scheme,
                                           double horizon, int max_steps) {
-  if (scheme != "euler" && scheme != "rk4") {
-    throw InputError("SmallestCertifiedSteps: no step bound for the integrator '" + scheme + "'");
-  }
   if (!(horizon > 0.0) || !std::isfinite(horizon)) {
     throw InputError("SmallestCertifiedSteps: the horizon must be > 0 and finite (got " +
                      FormatNumber(horizon) + ")");
@@ -549,15 +537,15 @@ Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
   std::ostringstream why;
   if (!c.lipschitz_bound) {
     why << "no Lipschitz bound for the field '" << model.field->Name() << "'";
-  } else if (c.integrator == "cvodes") {
+  } else if (!FixedStepScheme(c.integrator)) {
     c.bound_holds = true;
     why << "exact flow of a globally Lipschitz field (Lip(V) <= "
         << FormatNumber(*c.lipschitz_bound) << ")";
   } else {
     const double h = std::abs(model.flow.horizon) / model.flow.steps;
-    c.step_bound = StepContraction(c.integrator, h, *c.lipschitz_bound);
+    c.step_bound = StepContraction(*FixedStepScheme(c.integrator), h, *c.lipschitz_bound);
     c.bound_holds = *c.step_bound < 1.0;
-    why << c.integrator << " step h Lip(Psi) = " << FormatNumber(*c.step_bound)
+    why << ToString(c.integrator) << " step h Lip(Psi) = " << FormatNumber(*c.step_bound)
         << (c.bound_holds ? " < 1: every step is a diffeomorphism"
                           : " >= 1: the step bound does not hold")
         << " (Lip(V) <= " << FormatNumber(*c.lipschitz_bound) << ", h = " << FormatNumber(h)

@@ -168,7 +168,7 @@ struct CertificateOptions {
 
 struct Certificate {
   std::string verdict;  // "certified" | "checked" | "violated"
-  std::string integrator;
+  Integrator integrator = Integrator::kRk4;
   std::string field;                      // the field's Name()
   std::string rollout;                    // "continuation" | "rk4": the method used
   long long rollout_evaluations = 0;      // d(x) queries made by the rollouts
@@ -233,15 +233,16 @@ nlohmann::json ToJson(const CertificateOptions& options);
 // ending in a newline.
 std::string FormatCertificateReport(const Certificate& certificate);
 
-// q = h Lip(Psi) of section 2 for one step of size h (> 0) of "euler" or
-// "rk4" on a field with Lipschitz constant L; throws InputError otherwise.
-double StepContraction(const std::string& scheme, double h, double L);
+// q = h Lip(Psi) of section 2 for one step of size h (> 0) of the scheme
+// (its tableau, TableauOf) on a field with Lipschitz constant L >= 0;
+// throws InputError otherwise.
+double StepContraction(RkScheme scheme, double h, double L);
 
 // Section 5: the smallest K in [1, max_steps] with
 // StepContraction(scheme, horizon / K, field.LipschitzBound()) < 1;
 // empty when the field has no bound or no such K exists. Throws InputError
-// unless scheme is "euler" or "rk4", horizon > 0 (finite) and max_steps >= 1.
-std::optional<int> SmallestCertifiedSteps(const VectorField& field, const std::string& scheme,
+// unless horizon > 0 (finite) and max_steps >= 1.
+std::optional<int> SmallestCertifiedSteps(const VectorField& field, RkScheme scheme,
                                           double horizon, int max_steps);
 
 // The certificate of section 1-4. box_lower/box_upper: the data box (d each,

@@ -170,12 +170,6 @@ std::string ChoiceType(const std::vector<std::string>& choices) {
   return type;
 }
 
-template <typename Access>
-KeyHandler ChoiceKey(Access access, std::vector<std::string> choices, std::string help) {
-  return {ChoiceType(choices), std::move(help), TomlKind::kString,
-          [=](C& c, S k, S v) { access(c) = ParseChoice(k, v, choices); }, [=](const C& c) { return access(c); }};
-}
-
 // A key whose values are the names of an enum (integrators/enum_names.hpp):
 // its choices, its parse and its read-back all come from the enum's table.
 template <typename Access>
@@ -224,8 +218,8 @@ const std::map<std::string, KeyHandler>& Handlers() {
         },
         [](const C& c) { return std::to_string(c.demos_options.smoothing_window); }}},
       {"demos_velocities",
-       ChoiceKey(DIFFEOFLOW_MEMBER(demos_options.velocities), {"auto", "file", "differences"},
-                 "demos: auto (the file's xdot when present, else forward differences) | file | differences")},
+       EnumKey(DIFFEOFLOW_MEMBER(demos_options.velocities),
+               "demos: auto (the file's xdot when present, else forward differences) | file | differences")},
       {"demos_goal",
        {"auto|NUMBERS",
         "demos: the goal in the file's units (d numbers, comma separated), or auto (the mean of the demos' "
@@ -237,11 +231,11 @@ const std::map<std::string, KeyHandler>& Handlers() {
        RealKey(DIFFEOFLOW_MEMBER(demos_options.goal_tolerance), 0.0, false,
                "demos: largest distance of a demo's last point from the goal (normalised units)")},
       {"demos_normalisation",
-       ChoiceKey(DIFFEOFLOW_MEMBER(demos_options.normalisation), {"per_coordinate", "uniform"},
-                 "demos: per_coordinate (each coordinate to [-0.5, 0.5]) | uniform (one scale for all)")},
-      {"field", ChoiceKey(DIFFEOFLOW_MEMBER(field), {"rff", "igk", "mlp"},
-                           "the learned field V: random Fourier features, inducing-point Gaussian kernels, or a "
-                           "neural ODE")},
+       EnumKey(DIFFEOFLOW_MEMBER(demos_options.normalisation),
+               "demos: per_coordinate (each coordinate to [-0.5, 0.5]) | uniform (one scale for all)")},
+      {"field", EnumKey(DIFFEOFLOW_MEMBER(field),
+                        "the learned field V: random Fourier features, inducing-point Gaussian kernels, or a "
+                        "neural ODE")},
       {"features",
        IntKey(DIFFEOFLOW_MEMBER(features), 1, kMaxFeatures,
               "number of features m (igk: rounded to a full grid; unset: 300 for rff, 900 for igk)",
@@ -255,8 +249,8 @@ const std::map<std::string, KeyHandler>& Handlers() {
        {"INT,INT,...", "MLP hidden layer sizes, comma separated", TomlKind::kArray,
         [](C& c, S k, S v) { c.mlp_hidden = ParseLayerList(k, v); },
         [](const C& c) { return JoinIntegers(c.mlp_hidden); }}},
-      {"integrator", ChoiceKey(DIFFEOFLOW_MEMBER(integrator), {"euler", "rk4", "cvodes"},
-                                "the flow's integrator: fixed-step Euler or RK4, or CVODES (adaptive)")},
+      {"integrator", EnumKey(DIFFEOFLOW_MEMBER(integrator),
+                             "the flow's integrator: fixed-step Euler or RK4, or CVODES (adaptive)")},
       {"steps", IntKey(DIFFEOFLOW_MEMBER(steps), 1, kMaxSteps, "fixed steps K (euler, rk4)")},
       {"horizon", RealKey(DIFFEOFLOW_MEMBER(horizon), kMinHorizon, false, "flow time T", kMaxHorizon)},
       {"rtol", RealKey(DIFFEOFLOW_MEMBER(rtol), 0.0, true, "CVODES relative tolerance")},
@@ -281,8 +275,7 @@ const std::map<std::string, KeyHandler>& Handlers() {
                "Tikhonov regularisation weight on |theta|^2 / 2 (unset: 1 for igk, else 1e-2)",
                std::numeric_limits<double>::max(), [](const C& c) { return c.Tikhonov(); })},
       {"collocation",
-       ChoiceKey(DIFFEOFLOW_MEMBER(collocation.layout), {"grid", "random"},
-                 "collocation point layout on the enlarged box")},
+       EnumKey(DIFFEOFLOW_MEMBER(collocation.layout), "collocation point layout on the enlarged box")},
       {"collocation_points",
        IntKey(DIFFEOFLOW_MEMBER(collocation.points_per_dim), 2, kMaxGridPointsPerDim,
               "collocation points per coordinate")},
@@ -307,22 +300,22 @@ const std::map<std::string, KeyHandler>& Handlers() {
        IntKey(DIFFEOFLOW_MEMBER(barrier_check_points), 2, kMaxGridPointsPerDim,
               "refinement check grid points per coordinate (collocation box)")},
       {"barrier_schedule",
-       ChoiceKey(DIFFEOFLOW_MEMBER(barrier_schedule), {"on_demand", "from_start"},
-                 "on_demand (the barrier joins only when the unconstrained fit fails the check) | from_start")},
+       EnumKey(DIFFEOFLOW_MEMBER(barrier_schedule),
+               "on_demand (the barrier joins only when the unconstrained fit fails the check) | from_start")},
       {"steps_rule",
-       ChoiceKey(DIFFEOFLOW_MEMBER(steps_rule), {"fixed", "bound"},
-                 "fixed (K = steps) | bound (smallest K the analytic step bound certifies)")},
+       EnumKey(DIFFEOFLOW_MEMBER(steps_rule),
+               "fixed (K = steps) | bound (smallest K the analytic step bound certifies)")},
       {"max_steps", IntKey(DIFFEOFLOW_MEMBER(max_steps), 1, kMaxSteps, "largest K the bound rule may choose")},
       {"holdout",
-       ChoiceKey(DIFFEOFLOW_MEMBER(holdout), {"none", "leave_one_out"},
-                 "none | leave_one_out (also fit without each demo in turn and score its rollout)")},
+       EnumKey(DIFFEOFLOW_MEMBER(holdout),
+               "none | leave_one_out (also fit without each demo in turn and score its rollout)")},
       {"certify", BoolKey(DIFFEOFLOW_MEMBER(certify), "certify the fitted model")},
       {"certify_resolution",
        IntKey(DIFFEOFLOW_MEMBER(certify_resolution), 2, kMaxGridPointsPerDim,
               "certificate grid points per coordinate")},
-      {"solver", ChoiceKey(DIFFEOFLOW_MEMBER(solver), {"ridge", "lm", "adam"},
-                            "closed-form ridge (needs integrator euler, steps 1, loss latent), Levenberg-Marquardt "
-                            "(Ceres) or Adam")},
+      {"solver", EnumKey(DIFFEOFLOW_MEMBER(solver),
+                         "closed-form ridge (needs integrator euler, steps 1, loss latent), "
+                         "Levenberg-Marquardt (Ceres) or Adam")},
       {"warm_start", TextKey(DIFFEOFLOW_MEMBER(warm_start), "ridge|none|FILE", "ridge | none | a model file")},
       {"ridge_lambda", RealKey(DIFFEOFLOW_MEMBER(ridge_lambda), 0.0, false, "ridge regularisation weight")},
       {"iterations", IntKey(DIFFEOFLOW_MEMBER(iterations), 0, kMaxIterations, "LM iterations")},
@@ -428,15 +421,16 @@ void FitConfig::SetKey(const std::string& key, const std::string& value) {
   Handler(key).set(*this, key, value);
 }
 
-double FitConfig::Tikhonov() const { return tikhonov.value_or(field == "igk" ? 1.0 : 1e-2); }
+double FitConfig::Tikhonov() const { return tikhonov.value_or(field == FieldType::kIgk ? 1.0 : 1e-2); }
 
 namespace {
 bool CombinedByDefault(const FitConfig& config) {
-  return config.field == "rff" && config.solver == "lm" && config.loss == Loss::kVelocity;
+  return config.field == FieldType::kRff && config.solver == SolverType::kLevenbergMarquardt &&
+         config.loss == Loss::kVelocity;
 }
 }  // namespace
 
-int FitConfig::Features() const { return features.value_or(field == "rff" ? 300 : 900); }
+int FitConfig::Features() const { return features.value_or(field == FieldType::kRff ? 300 : 900); }
 
 double FitConfig::TrajectoryWeight() const {
   return trajectory_weight.value_or(CombinedByDefault(*this) ? 1.0 : 0.0);
@@ -474,27 +468,25 @@ void FitConfig::Validate() const {
     message.append(demos.empty() ? "the synthetic shape" : "a demonstration file (subsample the file itself)");
     throw InputError(message);
   }
-  if (solver == "ridge") {
-    if (field == "mlp") throw InputError("solver 'ridge' needs a linear field (field = rff or igk)");
-    if (integrator != "euler" || steps != 1 || loss != Loss::kLatent) {
+  if (solver == SolverType::kRidge) {
+    if (field == FieldType::kMlp) {
+      throw InputError("solver 'ridge' needs a linear field (field = rff or igk)");
+    }
+    if (integrator != Integrator::kEuler || steps != 1 || loss != Loss::kLatent) {
       throw InputError(
           "solver 'ridge' is the closed form of the latent loss through one Euler step: "
           "set integrator = euler, steps = 1, loss = latent");
     }
   }
-  if (steps_rule == "bound" && integrator == "cvodes") {
+  if (steps_rule == StepsRule::kBound && integrator == Integrator::kCvodes) {
     throw InputError("steps_rule = bound needs a fixed-step integrator (euler or rk4)");
   }
-  if (steps_rule == "bound" && solver == "ridge") {
+  if (steps_rule == StepsRule::kBound && solver == SolverType::kRidge) {
     throw InputError("steps_rule = bound refits the field, which the ridge closed form (one "
                      "Euler step) cannot do: use solver = lm or adam");
   }
-  if (barrier_schedule != "on_demand" && barrier_schedule != "from_start") {
-    throw InputError("key 'barrier_schedule': '" + barrier_schedule +
-                     "' is not one of on_demand, from_start");
-  }
-  if (collocation.HasBarrier() && barrier_schedule == "on_demand" && barrier_rounds == 0 &&
-      solver != "ridge") {
+  if (collocation.HasBarrier() && barrier_schedule == BarrierSchedule::kOnDemand && barrier_rounds == 0 &&
+      solver != SolverType::kRidge) {
     throw InputError("barrier_schedule = on_demand with barrier_rounds = 0 never applies the "
                      "barrier: set barrier_rounds > 0, barrier_schedule = from_start or "
                      "barrier_weight = 0");

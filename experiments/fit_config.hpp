@@ -20,11 +20,40 @@
 #include "problems/collocation.hpp"
 #include "problems/demonstration_file.hpp"
 #include "problems/demonstration_fit_problem.hpp"
+#include "problems/model.hpp"
 #include "problems/preprocessing.hpp"
 #include "problems/rff_field.hpp"
 #include "solvers/levenberg_marquardt_solver.hpp"
+#include "solvers/solver.hpp"
 
 namespace diffeoflow {
+
+// When the det J barrier acts (FitConfig::barrier_schedule).
+enum class BarrierSchedule { kOnDemand, kFromStart };
+template <>
+struct EnumNames<BarrierSchedule> {
+  static constexpr std::string_view kWhat = "barrier_schedule";
+  static constexpr std::array<std::pair<BarrierSchedule, std::string_view>, 2> kValues = {
+      {{BarrierSchedule::kOnDemand, "on_demand"}, {BarrierSchedule::kFromStart, "from_start"}}};
+};
+
+// How the step count K is chosen (FitConfig::steps_rule).
+enum class StepsRule { kFixed, kBound };
+template <>
+struct EnumNames<StepsRule> {
+  static constexpr std::string_view kWhat = "steps_rule";
+  static constexpr std::array<std::pair<StepsRule, std::string_view>, 2> kValues = {
+      {{StepsRule::kFixed, "fixed"}, {StepsRule::kBound, "bound"}}};
+};
+
+// The generalisation check after a fit (FitConfig::holdout).
+enum class Holdout { kNone, kLeaveOneOut };
+template <>
+struct EnumNames<Holdout> {
+  static constexpr std::string_view kWhat = "holdout";
+  static constexpr std::array<std::pair<Holdout, std::string_view>, 2> kValues = {
+      {{Holdout::kNone, "none"}, {Holdout::kLeaveOneOut, "leave_one_out"}}};
+};
 
 struct FitConfig {
   // Data.
@@ -42,7 +71,7 @@ struct FitConfig {
   DemonstrationFileOptions demos_options;
 
   // Field.
-  std::string field = "rff";            // rff | igk | mlp
+  FieldType field = FieldType::kRff;
   // rff, igk (igk: rounded to a full grid); unset, the field's default
   // (Features()).
   std::optional<int> features;
@@ -53,7 +82,7 @@ struct FitConfig {
   std::vector<int> mlp_hidden = {50, 50};
 
   // Flow.
-  std::string integrator = "rk4";       // euler | rk4 | cvodes
+  Integrator integrator = Integrator::kRk4;
   // K = 8, not the seed's 4: an RK4 step of h = T/4 = 0.5 on a field with
   // Lip(V) ~ 50 is far from the flow (which never folds), and on the 10 LASA
   // shapes whose unconstrained K = 4 LM fits fold, K = 8 unfolded 9 and
@@ -115,17 +144,17 @@ struct FitConfig {
   // rollouts, or as many with a higher min det J) is undone and ends
   // refinement. (Patches of points around those end points were tried: on
   // LASA RShape at K = 8 they left 29 failed rollouts against 20.)
-  std::string barrier_schedule = "on_demand";  // on_demand | from_start
+  BarrierSchedule barrier_schedule = BarrierSchedule::kOnDemand;
   int barrier_rounds = 6;  // LASA PShape at K = 4 needed 5
   int barrier_check_points = 81;
   // fixed: K = steps. bound: after the fit, the smallest K <= max_steps whose
   // analytic step bound certifies the map (euler, rk4), refitting from the
   // result while it grows.
-  std::string steps_rule = "fixed";
+  StepsRule steps_rule = StepsRule::kFixed;
   int max_steps = 64;
 
   // Solver.
-  std::string solver = "lm";            // ridge | lm | adam
+  SolverType solver = SolverType::kLevenbergMarquardt;
   // ridge (rff, igk; an MLP starts from its seeded initialisation) | none |
   // the path of a model file
   std::string warm_start = "ridge";
@@ -145,7 +174,7 @@ struct FitConfig {
   // none | leave_one_out: after the fit, each demonstration in turn is left
   // out of a fit with the same keys, and the rollout from its own start is
   // scored against it (FitOutcome::holdout): how the field generalises.
-  std::string holdout = "none";
+  Holdout holdout = Holdout::kNone;
 
   // The certificate of the result (experiments/certificate.hpp).
   bool certify = true;

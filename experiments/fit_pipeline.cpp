@@ -87,11 +87,11 @@ SolverSummary SolveFromCurrent(const FitConfig& config, const DemonstrationSet& 
                                const Eigen::MatrixXd& extra_barrier_points, Model* model,
                                const FitObserver& observer) {
   ReportStage(observer, "solver");
-  if (config.solver == "ridge") {
+  if (config.solver == SolverType::kRidge) {
     return RidgeSolve(config, demos, AsLinear(model->field.get()), &model->latent);
   }
   SolverOptions options;
-  options.type = config.solver == "lm" ? SolverType::kLevenbergMarquardt : SolverType::kAdam;
+  options.type = config.solver;
   options.levenberg_marquardt.max_iterations = config.iterations;
   options.levenberg_marquardt.linear_solver = config.linear_solver;
   options.levenberg_marquardt.dense_linear_algebra = config.dense_linear_algebra;
@@ -144,7 +144,8 @@ void ApplyStepsRule(const FitConfig& config, const DemonstrationSet& demos, FitO
   nlohmann::json log = nlohmann::json::array();
   for (int refit = 0;; ++refit) {
     const std::optional<int> smallest =
-        SmallestCertifiedSteps(*model.field, config.integrator, config.horizon, config.max_steps);
+        SmallestCertifiedSteps(*model.field, *FixedStepScheme(config.integrator), config.horizon,
+                               config.max_steps);
     log.push_back({{"steps", model.flow.steps},
                    {"smallest_certified_steps", smallest ? nlohmann::json(*smallest) : nullptr}});
     if (!smallest) {
@@ -229,7 +230,7 @@ void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOu
   Model& model = outcome->model;
   const int d = demos.Dim();
   CollocationOptions grid = config.collocation;
-  grid.layout = "grid";
+  grid.layout = CollocationLayout::kGrid;
   grid.points_per_dim = config.barrier_check_points;
   const Eigen::MatrixXd points = CollocationPoints(d, grid);
   const double spacing = config.collocation.box_scale / (config.barrier_check_points - 1);
@@ -326,24 +327,25 @@ nlohmann::json FitStageSeconds::ToJson() const {
 
 std::unique_ptr<VectorField> MakeField(const FitConfig& config, const DemonstrationSet& demos) {
   const int d = demos.Dim();
-  if (config.field == "rff") {
-    return std::make_unique<RffField>(d, config.Features(), config.width, config.seed,
-                                      config.rff_frequencies);
+  switch (config.field) {
+    case FieldType::kRff:
+      return std::make_unique<RffField>(d, config.Features(), config.width, config.seed,
+                                        config.rff_frequencies);
+    case FieldType::kIgk: {
+      const Eigen::MatrixXd x = demos.StackedPositions();
+      const int per_dim = std::max(
+          1, static_cast<int>(std::lround(std::pow(static_cast<double>(config.Features()), 1.0 / d))));
+      return std::make_unique<IgkField>(x.rowwise().minCoeff(), x.rowwise().maxCoeff(), per_dim,
+                                        config.width, config.igk_margin);
+    }
+    case FieldType::kMlp: {
+      std::vector<int> layers = {d};
+      layers.insert(layers.end(), config.mlp_hidden.begin(), config.mlp_hidden.end());
+      layers.push_back(d);
+      return std::make_unique<MlpField>(layers, config.seed);
+    }
   }
-  if (config.field == "igk") {
-    const Eigen::MatrixXd x = demos.StackedPositions();
-    const int per_dim = std::max(
-        1, static_cast<int>(std::lround(std::pow(static_cast<double>(config.Features()), 1.0 / d))));
-    return std::make_unique<IgkField>(x.rowwise().minCoeff(), x.rowwise().maxCoeff(), per_dim,
-                                      config.width, config.igk_margin);
-  }
-  if (config.field == "mlp") {
-    std::vector<int> layers = {d};
-    layers.insert(layers.end(), config.mlp_hidden.begin(), config.mlp_hidden.end());
-    layers.push_back(d);
-    return std::make_unique<MlpField>(layers, config.seed);
-  }
-  throw InputError("unknown field '" + config.field + "'");
+  throw InputError("unknown field type");
 }
 
 namespace {
@@ -357,7 +359,7 @@ nlohmann::json LeaveOneOut(const FitConfig& config, const DemonstrationSet& demo
                      demos.shape + "' has " + std::to_string(demos.demos.size()) + ")");
   }
   FitConfig held_out_config = config;
-  held_out_config.holdout = "none";
+  held_out_config.holdout = Holdout::kNone;
   nlohmann::json per_demo = nlohmann::json::array();
   std::vector<DemoMetrics> metrics;
   for (size_t left_out = 0; left_out < demos.demos.size(); ++left_out) {
@@ -386,7 +388,8 @@ nlohmann::json LeaveOneOut(const FitConfig& config, const DemonstrationSet& demo
 // out of reach at d = 3 or 4, so each is checked against the data's d,
 // naming the key, before anything is allocated.
 void CheckGridSizes(const FitConfig& config, int d) {
-  const bool refinement = config.solver != "ridge" && config.collocation.HasBarrier() && config.barrier_rounds > 0;
+  const bool refinement =
+      config.solver != SolverType::kRidge && config.collocation.HasBarrier() && config.barrier_rounds > 0;
   const bool collocation = config.collocation.HasSmoothness() || config.collocation.HasBarrier();
   for (const auto& [key, per_dim, used] :
        {std::tuple<const char*, int, bool>{"collocation_points", config.collocation.points_per_dim, collocation},
@@ -436,7 +439,7 @@ FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations, cons
   model.goal = demos.goal;
   model.normalisation = demos.normalisation;
 
-  if (config.solver != "ridge" && config.warm_start == "ridge") {
+  if (config.solver != SolverType::kRidge && config.warm_start == "ridge") {
     if (LinearField* linear = AsLinear(model.field.get())) {
       ReportStage(observer, "warm_start");
       outcome.warm_start = RidgeSolve(config, demos, linear, &model.latent);
@@ -448,7 +451,7 @@ FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations, cons
                              "); no model written");
       }
     }
-  } else if (config.solver != "ridge" && config.warm_start != "none") {
+  } else if (config.solver != SolverType::kRidge && config.warm_start != "none") {
     const Model start_model = Model::Load(config.warm_start);
     if (start_model.field->Name() != model.field->Name() ||
         start_model.field->NumParameters() != model.field->NumParameters()) {
@@ -459,15 +462,17 @@ FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations, cons
     }
     model.field->SetParameters(start_model.field->Parameters());
   }
-  const bool barrier = config.solver != "ridge" && config.collocation.HasBarrier();
+  const bool barrier = config.solver != SolverType::kRidge && config.collocation.HasBarrier();
   FitConfig first_fit = config;
-  if (barrier && config.barrier_schedule == "on_demand") first_fit.collocation.barrier_weight = 0.0;
+  if (barrier && config.barrier_schedule == BarrierSchedule::kOnDemand) {
+    first_fit.collocation.barrier_weight = 0.0;
+  }
   outcome.summary = SolveFromCurrent(first_fit, demos, outcome.barrier_points_added, &model, observer);
   outcome.stage_seconds.AddSolve(outcome.summary);
   if (barrier && config.barrier_rounds > 0 && outcome.summary.IsSolutionUsable()) {
     RefineBarrier(config, demos, &outcome, observer);
   }
-  if (config.steps_rule == "bound") {
+  if (config.steps_rule == StepsRule::kBound) {
     ApplyStepsRule(config, demos, &outcome, observer);
     outcome.certificate.reset();  // of the model before the rule
   }
@@ -485,7 +490,7 @@ FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations, cons
   if (!outcome.barrier_refinement_log.is_null()) {
     model.provenance["barrier_refinement"] = outcome.barrier_refinement_log;
   }
-  if (config.steps_rule == "bound") {
+  if (config.steps_rule == StepsRule::kBound) {
     model.provenance["steps_rule"] = {{"message", outcome.steps_rule_message},
                                       {"log", outcome.steps_rule_log}};
   }
@@ -504,7 +509,7 @@ FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations, cons
     model.provenance["certificate"]["options"] = ToJson(certificate_options);
   }
   model.provenance["stage_seconds"] = outcome.stage_seconds.ToJson();
-  if (config.holdout == "leave_one_out" && outcome.summary.IsSolutionUsable()) {
+  if (config.holdout == Holdout::kLeaveOneOut && outcome.summary.IsSolutionUsable()) {
     outcome.holdout = LeaveOneOut(config, demos, observer);
     model.provenance["holdout"] = outcome.holdout;
   }

@@ -76,19 +76,25 @@ bool ExplicitRkFlow::Options::IsValid(std::string* error) const {
   return false;
 }
 
+RkTableau TableauOf(RkScheme scheme) {
+  RkTableau tableau;
+  if (scheme == RkScheme::kEuler) {
+    tableau.num_stages = 1;
+    tableau.b[0] = 1.0;
+  } else {
+    tableau.num_stages = 4;
+    const double a[4] = {0.0, 0.5, 0.5, 1.0};
+    const double b[4] = {1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0};
+    std::copy(a, a + 4, tableau.a);
+    std::copy(b, b + 4, tableau.b);
+  }
+  return tableau;
+}
+
 ExplicitRkFlow::ExplicitRkFlow(const Options& options) : options_(options) {
   std::string error;
   if (!options_.IsValid(&error)) throw InputError("ExplicitRkFlow options: " + error);
-  if (options_.scheme == RkScheme::kEuler) {
-    tableau_.num_stages = 1;
-    tableau_.b[0] = 1.0;
-  } else {
-    tableau_.num_stages = 4;
-    const double a[4] = {0.0, 0.5, 0.5, 1.0};
-    const double b[4] = {1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0};
-    std::copy(a, a + 4, tableau_.a);
-    std::copy(b, b + 4, tableau_.b);
-  }
+  tableau_ = TableauOf(options_.scheme);
 }
 
 ExplicitRkFlow ExplicitRkFlow::Backward() const {

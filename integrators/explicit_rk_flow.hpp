@@ -108,6 +108,15 @@ struct EnumNames<RkScheme> {
       {{RkScheme::kEuler, "euler"}, {RkScheme::kRk4, "rk4"}}};
 };
 
+// The chained explicit tableau of a scheme (header comment): s_1 = y,
+// s_i = y + a_i h k_{i-1}, y' = y + h sum_i b_i k_i; a[0] = 0.
+struct RkTableau {
+  int num_stages = 0;
+  double a[4] = {0, 0, 0, 0};
+  double b[4] = {0, 0, 0, 0};
+};
+RkTableau TableauOf(RkScheme scheme);
+
 // Outcome of one Newton inversion d_h(x) = z.
 struct InverseSummary {
   bool converged = false;
@@ -237,11 +246,6 @@ class ExplicitRkFlow : public Flow {
                     Eigen::MatrixXd* x_bar = nullptr) const override;
 
  private:
-  struct Tableau {
-    int num_stages = 0;
-    double a[4] = {0, 0, 0, 0};
-    double b[4] = {0, 0, 0, 0};
-  };
 
   // One point, forward: results left in ws.y/Y/dy/dY. h may differ from
   // StepSize() (the inverse's initial guess uses -h). record: fill the
@@ -283,7 +287,7 @@ class ExplicitRkFlow : public Flow {
                     BlockWorkspace& ws) const;
 
   Options options_;
-  Tableau tableau_;
+  RkTableau tableau_;
 };
 
 }  // namespace diffeoflow

@@ -10,9 +10,6 @@
 namespace diffeoflow {
 
 void CollocationOptions::Validate() const {
-  if (layout != "grid" && layout != "random") {
-    throw InputError("collocation layout '" + layout + "' is neither grid nor random");
-  }
   if (points_per_dim < 2) throw InputError("collocation points_per_dim must be at least 2");
   if (!(box_scale > 0.0) || !std::isfinite(box_scale)) {
     throw InputError("collocation box_scale must be positive and finite");
@@ -47,7 +44,7 @@ Eigen::MatrixXd CollocationPoints(int d, const CollocationOptions& options) {
   }
   const int n = static_cast<int>(count);
   Eigen::MatrixXd points(d, n);
-  if (options.layout == "grid") {
+  if (options.layout == CollocationLayout::kGrid) {
     for (int k = 0; k < n; ++k) {
       int index = k;
       for (int a = 0; a < d; ++a) {

@@ -29,15 +29,26 @@
 // (W_c: column c of W, m entries; Q: m x m), so it joins the ridge normal
 // equations and LM's Tikhonov block without running the flow.
 #include <Eigen/Core>
+#include <array>
 #include <cstdint>
 #include <string>
+#include <string_view>
 
+#include "integrators/enum_names.hpp"
 #include "problems/linear_field.hpp"
 
 namespace diffeoflow {
 
+enum class CollocationLayout { kGrid, kRandom };
+template <>
+struct EnumNames<CollocationLayout> {
+  static constexpr std::string_view kWhat = "collocation layout";
+  static constexpr std::array<std::pair<CollocationLayout, std::string_view>, 2> kValues = {
+      {{CollocationLayout::kGrid, "grid"}, {CollocationLayout::kRandom, "random"}}};
+};
+
 struct CollocationOptions {
-  std::string layout = "grid";  // grid | random
+  CollocationLayout layout = CollocationLayout::kGrid;
   int points_per_dim = 15;      // n = points_per_dim^d
   double box_scale = 3.0;       // the enlarged box, as in the certificate
   std::uint64_t seed = 1;       // random layout

@@ -139,13 +139,6 @@ void DemonstrationFileOptions::Validate() const {
                      std::to_string(kSmoothingOrder + 2) + " (Savitzky-Golay order " +
                      std::to_string(kSmoothingOrder) + "), got " + std::to_string(smoothing_window));
   }
-  if (velocities != "auto" && velocities != "file" && velocities != "differences") {
-    throw InputError("key 'demos_velocities': expected one of auto file differences, got '" + velocities + "'");
-  }
-  if (normalisation != "per_coordinate" && normalisation != "uniform") {
-    throw InputError("key 'demos_normalisation': expected one of per_coordinate uniform, got '" +
-                     normalisation + "'");
-  }
   if (!(goal_tolerance >= 0.0) || !std::isfinite(goal_tolerance)) {
     throw InputError("key 'demos_goal_tolerance': expected a finite number >= 0");
   }
@@ -298,7 +291,7 @@ DemonstrationSet PreprocessDemonstrations(const DemonstrationTable& table,
   auto demo_name = [&](size_t k) {
     return "demo " + std::to_string(table.ids[k]) + " (from " + table.first_row[k] + ")";
   };
-  if (options.velocities == "file" && !table.has_velocities) {
+  if (options.velocities == VelocitySource::kFile && !table.has_velocities) {
     throw InputError(source + ": demos_velocities = file, but the file has no xdot columns");
   }
   if (options.fixed_normalisation && options.fixed_normalisation->min.size() != d) {
@@ -329,7 +322,8 @@ DemonstrationSet PreprocessDemonstrations(const DemonstrationTable& table,
         demo.x.row(c) = smoothed.transpose();
       }
     }
-    const bool from_file = options.velocities == "file" || (options.velocities == "auto" && table.has_velocities);
+    const bool from_file = options.velocities == VelocitySource::kFile ||
+                           (options.velocities == VelocitySource::kAuto && table.has_velocities);
     if (from_file) {
       demo.x_dot = table.x_dot[k];
     } else {
@@ -360,7 +354,7 @@ DemonstrationSet PreprocessDemonstrations(const DemonstrationTable& table,
       hi = hi.cwiseMax(demo.x.rowwise().maxCoeff());
     }
     const Eigen::VectorXd range = hi - lo;
-    if (options.normalisation == "per_coordinate") {
+    if (options.normalisation == DemoNormalisation::kPerCoordinate) {
       for (int c = 0; c < d; ++c) {
         if (!(range[c] > 0.0)) {
           throw InputError(source + ": coordinate x" + std::to_string(c + 1) + " is " + FormatNumber(lo[c]) +

@@ -51,14 +51,39 @@
 // Time is not rescaled: f of the fitted model is in normalised units per
 // the file's time unit, and the certificate's rollouts run 20 time units.
 #include <Eigen/Core>
+#include <array>
 #include <cstdint>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
+#include "integrators/enum_names.hpp"
 #include "problems/demonstrations.hpp"
 
 namespace diffeoflow {
+
+// Where the velocities come from (key demos_velocities): the file's xdot
+// columns when present, else forward differences | the file's | differences.
+enum class VelocitySource { kAuto, kFile, kDifferences };
+template <>
+struct EnumNames<VelocitySource> {
+  static constexpr std::string_view kWhat = "demos_velocities";
+  static constexpr std::array<std::pair<VelocitySource, std::string_view>, 3> kValues = {
+      {{VelocitySource::kAuto, "auto"},
+       {VelocitySource::kFile, "file"},
+       {VelocitySource::kDifferences, "differences"}}};
+};
+
+// Step 5's scaling (key demos_normalisation): each coordinate to [-0.5, 0.5]
+// | one scale for all coordinates.
+enum class DemoNormalisation { kPerCoordinate, kUniform };
+template <>
+struct EnumNames<DemoNormalisation> {
+  static constexpr std::string_view kWhat = "demos_normalisation";
+  static constexpr std::array<std::pair<DemoNormalisation, std::string_view>, 2> kValues = {
+      {{DemoNormalisation::kPerCoordinate, "per_coordinate"}, {DemoNormalisation::kUniform, "uniform"}}};
+};
 
 inline constexpr std::uint64_t kMaxDemonstrationFileBytes = 64ull * 1024 * 1024;
 inline constexpr long long kMaxDemonstrationSamples = 1'000'000;  // rows, all demos together
@@ -66,10 +91,10 @@ inline constexpr int kMaxDemonstrations = 10'000;
 
 struct DemonstrationFileOptions {
   int smoothing_window = 0;              // 0: off; else odd, >= 5 (order 3)
-  std::string velocities = "auto";       // auto | file | differences
+  VelocitySource velocities = VelocitySource::kAuto;
   std::optional<Eigen::VectorXd> goal;   // file units; empty: mean of the last points
   double goal_tolerance = 0.01;          // normalised units
-  std::string normalisation = "per_coordinate";  // per_coordinate | uniform
+  DemoNormalisation normalisation = DemoNormalisation::kPerCoordinate;
   // When set (evaluating a model on a file): the model's Normalisation,
   // used instead of step 5's; its size must be the file's d.
   std::optional<Normalisation> fixed_normalisation;

@@ -53,6 +53,18 @@ class Reader {
     if (!node_.is_string()) Fail("a string");
     return node_.get<std::string>();
   }
+  // A string naming a value of Enum (integrators/enum_names.hpp).
+  template <NamedEnum Enum>
+  Enum Choice() const {
+    const std::string name = String();
+    std::string expected;
+    for (const auto& [value, listed] : EnumNames<Enum>::kValues) {
+      if (listed == name) return value;
+      if (!expected.empty()) expected.append(", ");
+      expected.append(listed);
+    }
+    Fail("one of " + expected + ", got '" + name + "'");
+  }
   Eigen::VectorXd Vector(long long max_size) const {
     if (!node_.is_array()) Fail("an array of numbers");
     if (static_cast<long long>(node_.size()) > max_size) {
@@ -113,25 +125,30 @@ void SetWeights(const Reader& field, VectorField* target) {
 
 }  // namespace
 
+std::optional<RkScheme> FixedStepScheme(Integrator integrator) {
+  switch (integrator) {
+    case Integrator::kEuler: return RkScheme::kEuler;
+    case Integrator::kRk4: return RkScheme::kRk4;
+    case Integrator::kCvodes: return std::nullopt;
+  }
+  return std::nullopt;
+}
+
 std::unique_ptr<Flow> MakeFlow(const FlowSettings& settings, int num_threads) {
-  if (settings.integrator == "euler" || settings.integrator == "rk4") {
+  if (const std::optional<RkScheme> scheme = FixedStepScheme(settings.integrator)) {
     ExplicitRkFlow::Options options;
-    options.scheme = settings.integrator == "euler" ? RkScheme::kEuler : RkScheme::kRk4;
+    options.scheme = *scheme;
     options.steps = settings.steps;
     options.horizon = settings.horizon;
     options.num_threads = num_threads;
     return std::make_unique<ExplicitRkFlow>(options);
   }
-  if (settings.integrator == "cvodes") {
-    CvodesFlowOptions options;
-    options.horizon = settings.horizon;
-    options.rtol = settings.rtol;
-    options.atol = settings.atol;
-    options.num_threads = num_threads;
-    return std::make_unique<CvodesFlow>(options);
-  }
-  throw InputError("unknown integrator '" + settings.integrator +
-                   "' (expected euler, rk4 or cvodes)");
+  CvodesFlowOptions options;
+  options.horizon = settings.horizon;
+  options.rtol = settings.rtol;
+  options.atol = settings.atol;
+  options.num_threads = num_threads;
+  return std::make_unique<CvodesFlow>(options);
 }
 
 json FieldToJson(const VectorField& field) {
@@ -158,28 +175,30 @@ json FieldToJson(const VectorField& field) {
 
 std::unique_ptr<VectorField> FieldFromJson(const json& node) {
   const Reader field(node, "field");
-  const std::string type = field.At("type").String();
   std::unique_ptr<VectorField> result;
-  if (type == "rff") {
-    result = std::make_unique<RffField>(field.At("alpha").Matrix(kMaxFeatures, kMaxDim),
-                                        field.At("beta").Vector(kMaxFeatures), field.At("l").Real(),
-                                        field.At("seed").Unsigned(),
-                                        FromString<RffConvention>(field.At("convention").String()));
-  } else if (type == "igk") {
-    result = std::make_unique<IgkField>(field.At("centres").Matrix(kMaxFeatures, kMaxDim),
-                                        field.At("l").Real());
-  } else if (type == "mlp") {
-    const Reader layers = field.At("layers");
-    const Eigen::VectorXd values = layers.Vector(kMaxHiddenLayers + 2);
-    std::vector<int> sizes;
-    for (Eigen::Index l = 0; l < values.size(); ++l) {
-      const long long max = l == 0 || l + 1 == values.size() ? kMaxDim : kMaxLayerWidth;
-      sizes.push_back(static_cast<int>(
-          JsonInteger(values[l], 1, max, "key 'field.layers[" + std::to_string(l) + "]'")));
+  switch (field.At("type").Choice<FieldType>()) {
+    case FieldType::kRff:
+      result = std::make_unique<RffField>(field.At("alpha").Matrix(kMaxFeatures, kMaxDim),
+                                          field.At("beta").Vector(kMaxFeatures), field.At("l").Real(),
+                                          field.At("seed").Unsigned(),
+                                          field.At("convention").Choice<RffConvention>());
+      break;
+    case FieldType::kIgk:
+      result = std::make_unique<IgkField>(field.At("centres").Matrix(kMaxFeatures, kMaxDim),
+                                          field.At("l").Real());
+      break;
+    case FieldType::kMlp: {
+      const Reader layers = field.At("layers");
+      const Eigen::VectorXd values = layers.Vector(kMaxHiddenLayers + 2);
+      std::vector<int> sizes;
+      for (Eigen::Index l = 0; l < values.size(); ++l) {
+        const long long max = l == 0 || l + 1 == values.size() ? kMaxDim : kMaxLayerWidth;
+        sizes.push_back(static_cast<int>(
+            JsonInteger(values[l], 1, max, "key 'field.layers[" + std::to_string(l) + "]'")));
+      }
+      result = std::make_unique<MlpField>(sizes, field.At("seed").Unsigned());
+      break;
     }
-    result = std::make_unique<MlpField>(sizes, field.At("seed").Unsigned());
-  } else {
-    field.At("type").Fail("rff, igk or mlp, got '" + type + "'");
   }
   SetWeights(field, result.get());
   return result;
@@ -192,7 +211,7 @@ json Model::ToJson() const {
   out["dim"] = field->Dim();
   out["shape"] = shape;
   out["field"] = FieldToJson(*field);
-  out["flow"] = {{"integrator", flow.integrator},
+  out["flow"] = {{"integrator", ToString(flow.integrator)},
                  {"steps", flow.steps},
                  {"horizon", flow.horizon},
                  {"rtol", flow.rtol},
@@ -224,7 +243,7 @@ Model Model::FromJson(const json& node, const std::string& source) {
     if (root.At("dim").Integer(1, kMaxDim) != d) root.At("dim").Fail("the field's dimension " + std::to_string(d));
 
     const Reader flow = root.At("flow");
-    model.flow.integrator = flow.At("integrator").String();
+    model.flow.integrator = flow.At("integrator").Choice<Integrator>();
     model.flow.steps = static_cast<int>(flow.At("steps").Integer(1, kMaxSteps));
     model.flow.horizon = flow.At("horizon").Real();
     if (!(model.flow.horizon >= kMinHorizon && model.flow.horizon <= kMaxHorizon)) {

@@ -21,10 +21,15 @@
 // Doubles are written with 17 significant digits, so a loaded model holds
 // bit-identical parameters and evaluates the same f(x) bit for bit.
 #include <Eigen/Core>
+#include <array>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
+#include <string_view>
 
+#include "integrators/enum_names.hpp"
+#include "integrators/explicit_rk_flow.hpp"
 #include "integrators/flow.hpp"
 #include "integrators/vector_field.hpp"
 #include "problems/demonstrations.hpp"
@@ -34,8 +39,28 @@ namespace diffeoflow {
 
 constexpr int kModelFormatVersion = 1;
 
+// The fields a model can hold (their VectorField::Name()).
+enum class FieldType { kRff, kIgk, kMlp };
+template <>
+struct EnumNames<FieldType> {
+  static constexpr std::string_view kWhat = "field";
+  static constexpr std::array<std::pair<FieldType, std::string_view>, 3> kValues = {
+      {{FieldType::kRff, "rff"}, {FieldType::kIgk, "igk"}, {FieldType::kMlp, "mlp"}}};
+};
+
+enum class Integrator { kEuler, kRk4, kCvodes };
+template <>
+struct EnumNames<Integrator> {
+  static constexpr std::string_view kWhat = "integrator";
+  static constexpr std::array<std::pair<Integrator, std::string_view>, 3> kValues = {
+      {{Integrator::kEuler, "euler"}, {Integrator::kRk4, "rk4"}, {Integrator::kCvodes, "cvodes"}}};
+};
+
+// The fixed-step scheme of euler and rk4; empty for cvodes.
+std::optional<RkScheme> FixedStepScheme(Integrator integrator);
+
 struct FlowSettings {
-  std::string integrator = "rk4";  // euler | rk4 | cvodes
+  Integrator integrator = Integrator::kRk4;
   int steps = 4;                   // euler, rk4
   double horizon = 2.0;
   double rtol = 1e-6;              // cvodes
@@ -43,7 +68,7 @@ struct FlowSettings {
 };
 
 // The flow the settings describe, threading over points with num_threads.
-// Throws InputError for an unknown integrator or bad values.
+// Throws InputError for bad values.
 std::unique_ptr<Flow> MakeFlow(const FlowSettings& settings, int num_threads);
 
 nlohmann::json FieldToJson(const VectorField& field);

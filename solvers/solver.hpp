@@ -29,7 +29,7 @@ struct EnumNames<SolverType> {
   static constexpr std::string_view kWhat = "solver";
   static constexpr std::array<std::pair<SolverType, std::string_view>, 3> kValues = {
       {{SolverType::kRidge, "ridge"},
-       {SolverType::kLevenbergMarquardt, "levenberg_marquardt"},
+       {SolverType::kLevenbergMarquardt, "lm"},
        {SolverType::kAdam, "adam"}}};
 };
 

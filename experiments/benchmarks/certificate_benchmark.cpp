@@ -31,7 +31,7 @@ Model MakeModel() {
   for (Eigen::Index p = 0; p < theta.size(); ++p) theta[p] = weight(rng);
   field->SetParameters(theta);
   model.field = std::move(field);
-  model.flow.integrator = "rk4";
+  model.flow.integrator = Integrator::kRk4;
   model.flow.steps = 4;
   model.flow.horizon = 2.0;
   model.latent = LatentDynamics(2);

@@ -22,7 +22,7 @@ Model SeedSizedModel(const std::string& integrator, int steps) {
   for (Eigen::Index p = 0; p < theta.size(); ++p) theta[p] = normal(rng);
   field->SetParameters(theta);
   model.field = std::move(field);
-  model.flow.integrator = integrator;
+  model.flow.integrator = FromString<Integrator>(integrator);
   model.flow.steps = steps;
   model.flow.horizon = 2.0;
   model.latent = LatentDynamics(2);

@@ -25,7 +25,7 @@ using testing::SmallSyntheticConfig;
 
 FitConfig RefinementConfig() {
   FitConfig config;
-  config.solver = "lm";
+  config.solver = SolverType::kLevenbergMarquardt;
   // The velocity loss alone: the folding case's data are velocities.
   config.trajectory_weight = 0.0;
   config.learn_a = false;
@@ -45,7 +45,7 @@ FitConfig RefinementConfig() {
 FitOutcome FoldedOutcome(const FoldingCase& c) {
   FitOutcome outcome;
   outcome.model.field = std::make_unique<IgkField>(c.field);
-  outcome.model.flow.integrator = "euler";
+  outcome.model.flow.integrator = Integrator::kEuler;
   outcome.model.flow.steps = 1;
   outcome.model.flow.horizon = 1.0;
   outcome.model.latent = LatentDynamics(kDim);
@@ -162,10 +162,9 @@ TEST(BarrierRefinementTest, OnDemandWithoutRoundsIsAConfigError) {
   FitConfig config = RefinementConfig();
   config.barrier_rounds = 0;
   EXPECT_THROW(config.Validate(), InputError);
-  config.barrier_schedule = "from_start";
+  config.barrier_schedule = BarrierSchedule::kFromStart;
   EXPECT_NO_THROW(config.Validate());
-  config.barrier_schedule = "sometimes";
-  EXPECT_THROW(config.Validate(), InputError);
+  EXPECT_THROW(config.SetKey("barrier_schedule", "sometimes"), InputError);
 }
 
 TEST(BarrierRefinementTest, OnDemandAFitThatPassesTheCheckIsTheUnconstrainedFit) {
@@ -178,7 +177,7 @@ TEST(BarrierRefinementTest, OnDemandAFitThatPassesTheCheckIsTheUnconstrainedFit)
   FitConfig unconstrained = config;
   unconstrained.collocation.barrier_weight = 0.0;
   FitConfig from_start = config;
-  from_start.barrier_schedule = "from_start";
+  from_start.barrier_schedule = BarrierSchedule::kFromStart;
 
   const FitOutcome on_demand_fit = RunFit(config);
   const FitOutcome unconstrained_fit = RunFit(unconstrained);

@@ -44,7 +44,7 @@ Model MakeRffModel(double scale, const std::string& integrator, int steps, doubl
   model.shape = "test";
   model.field = std::make_unique<RffField>(2, 20, 6.0, 11);
   SetRandomWeights(model.field.get(), scale, 3);
-  model.flow.integrator = integrator;
+  model.flow.integrator = FromString<Integrator>(integrator);
   model.flow.steps = steps;
   model.flow.horizon = horizon;
   model.latent = LatentDynamics(2);
@@ -154,20 +154,21 @@ TEST(CertificateTest, ARolloutThatCannotReachInTimeViolates) {
 TEST(CertificateTest, StepContractionIsHLForEulerAndTheRk4PolynomialMonotone) {
   for (double h : {0.01, 0.25, 1.0}) {
     for (double L : {0.0, 0.5, 3.0}) {
-      EXPECT_EQ(StepContraction("euler", h, L), h * L);
+      EXPECT_EQ(StepContraction(RkScheme::kEuler, h, L), h * L);
       const double q = h * L;
       const double polynomial = q * (1 + q / 2 + q * q / 6 + q * q * q / 24);
-      EXPECT_NEAR(StepContraction("rk4", h, L), polynomial, 1e-14 * (1 + polynomial));
+      EXPECT_NEAR(StepContraction(RkScheme::kRk4, h, L), polynomial, 1e-14 * (1 + polynomial));
     }
   }
   double previous = -1.0;
   for (double q = 0.0; q <= 3.0; q += 0.05) {
-    const double value = StepContraction("rk4", 0.5, 2.0 * q);
+    const double value = StepContraction(RkScheme::kRk4, 0.5, 2.0 * q);
     EXPECT_GT(value, previous);
-    EXPECT_GE(value, StepContraction("euler", 0.5, 2.0 * q));
+    EXPECT_GE(value, StepContraction(RkScheme::kEuler, 0.5, 2.0 * q));
     previous = value;
   }
-  EXPECT_THROW(StepContraction("cvodes", 0.5, 1.0), InputError);
+  EXPECT_THROW(StepContraction(RkScheme::kRk4, 0.0, 1.0), InputError);
+  EXPECT_THROW(StepContraction(RkScheme::kEuler, 0.5, -1.0), InputError);
 }
 
 std::unique_ptr<VectorField> MakeBoundTestField(const std::string& type) {
@@ -360,35 +361,33 @@ TEST(SmallestCertifiedStepsTest, ReturnsTheFirstCertifyingStepCount) {
   SetRandomWeights(&field, 1.0, 21);
   const double L = *field.LipschitzBound();
   ASSERT_GT(L * 2.0, 10.0);  // so that K = 1 does not certify and the bisection works
-  for (const std::string scheme : {"euler", "rk4"}) {
+  for (const RkScheme scheme : {RkScheme::kEuler, RkScheme::kRk4}) {
     const std::optional<int> K = SmallestCertifiedSteps(field, scheme, 2.0, 100000);
-    ASSERT_TRUE(K.has_value()) << scheme;
+    ASSERT_TRUE(K.has_value()) << ToString(scheme);
     EXPECT_GT(*K, 1);
-    EXPECT_LT(StepContraction(scheme, 2.0 / *K, L), 1.0) << scheme;
-    EXPECT_GE(StepContraction(scheme, 2.0 / (*K - 1), L), 1.0) << scheme;
+    EXPECT_LT(StepContraction(scheme, 2.0 / *K, L), 1.0) << ToString(scheme);
+    EXPECT_GE(StepContraction(scheme, 2.0 / (*K - 1), L), 1.0) << ToString(scheme);
     EXPECT_EQ(SmallestCertifiedSteps(field, scheme, 2.0, *K), K);
     EXPECT_FALSE(SmallestCertifiedSteps(field, scheme, 2.0, *K - 1).has_value());
   }
   // Euler: h L < 1 iff K > T L.
-  EXPECT_EQ(*SmallestCertifiedSteps(field, "euler", 2.0, 100000),
+  EXPECT_EQ(*SmallestCertifiedSteps(field, RkScheme::kEuler, 2.0, 100000),
             static_cast<int>(std::floor(2.0 * L)) + 1);
   // The zero field certifies with one step.
   RffField zero(2, 30, 6.0, 5);
   zero.SetParameters(Eigen::VectorXd::Zero(zero.NumParameters()));
-  EXPECT_EQ(SmallestCertifiedSteps(zero, "rk4", 2.0, 10), 1);
+  EXPECT_EQ(SmallestCertifiedSteps(zero, RkScheme::kRk4, 2.0, 10), 1);
 }
 
 TEST(SmallestCertifiedStepsTest, EmptyWithoutABoundAndThrowsOnBadInput) {
   const testing::TanhTestField tanh_field(2, 4, 7);
   EXPECT_FALSE(tanh_field.LipschitzBound().has_value());
-  EXPECT_FALSE(SmallestCertifiedSteps(tanh_field, "rk4", 2.0, 100).has_value());
+  EXPECT_FALSE(SmallestCertifiedSteps(tanh_field, RkScheme::kRk4, 2.0, 100).has_value());
   RffField field(2, 30, 6.0, 5);
-  EXPECT_THROW(SmallestCertifiedSteps(field, "cvodes", 2.0, 100), InputError);
-  EXPECT_THROW(SmallestCertifiedSteps(field, "rk5", 2.0, 100), InputError);
-  EXPECT_THROW(SmallestCertifiedSteps(field, "rk4", 0.0, 100), InputError);
-  EXPECT_THROW(SmallestCertifiedSteps(field, "rk4", -1.0, 100), InputError);
-  EXPECT_THROW(SmallestCertifiedSteps(field, "rk4", std::nan(""), 100), InputError);
-  EXPECT_THROW(SmallestCertifiedSteps(field, "rk4", 2.0, 0), InputError);
+  EXPECT_THROW(SmallestCertifiedSteps(field, RkScheme::kRk4, 0.0, 100), InputError);
+  EXPECT_THROW(SmallestCertifiedSteps(field, RkScheme::kRk4, -1.0, 100), InputError);
+  EXPECT_THROW(SmallestCertifiedSteps(field, RkScheme::kRk4, std::nan(""), 100), InputError);
+  EXPECT_THROW(SmallestCertifiedSteps(field, RkScheme::kRk4, 2.0, 0), InputError);
 }
 
 TEST(CertificateTest, BadOptionsAndBoxesThrow) {

@@ -71,7 +71,7 @@ TEST(FitConfigTest, BadKeysAndValuesAreNamed) {
   expect_error("demos_goal", "", "key 'demos_goal'");
   expect_error("demos_goal_tolerance", "-0.1", "key 'demos_goal_tolerance'");
   expect_error("demos_normalisation", "minmax", "key 'demos_normalisation'");
-  config.solver = "ridge";
+  config.solver = SolverType::kRidge;
   EXPECT_THROW(config.Validate(), InputError);  // ridge needs euler, 1 step, latent
 }
 
@@ -197,7 +197,7 @@ TEST(FitConfigTest, TomlFilesNameTheFileAndTheKey) {
   std::ofstream(path) << "field = \"igk\"\nfeatures = 400\nwidth = 30.5\nmlp_hidden = [20, 20]\n";
   FitConfig config;
   ApplyTomlFile(path, &config);
-  EXPECT_EQ(config.field, "igk");
+  EXPECT_EQ(config.field, FieldType::kIgk);
   EXPECT_EQ(config.features, 400);
   EXPECT_EQ(config.width, 30.5);
   EXPECT_EQ(config.mlp_hidden, (std::vector<int>{20, 20}));

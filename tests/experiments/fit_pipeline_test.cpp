@@ -163,10 +163,10 @@ TEST(FitPipelineTest, TheObserverSeesStagesAndIterationsAndCanStopTheFit) {
 
 TEST(FitPipelineTest, StepsRuleRaisesKToTheSmallestTheBoundCertifies) {
   FitConfig config = SmallSyntheticConfig();
-  config.integrator = "euler";
+  config.integrator = Integrator::kEuler;
   config.steps = 1;
   config.iterations = 3;
-  config.steps_rule = "bound";
+  config.steps_rule = StepsRule::kBound;
   config.certify = false;
   const FitOutcome outcome = RunFit(config);
   ASSERT_TRUE(outcome.summary.IsSolutionUsable()) << outcome.summary.BriefReport();
@@ -175,13 +175,13 @@ TEST(FitPipelineTest, StepsRuleRaisesKToTheSmallestTheBoundCertifies) {
   EXPECT_EQ(log.front()["steps"], 1);
   EXPECT_EQ(log[1]["steps"], log.front()["smallest_certified_steps"]);
   const std::optional<int> smallest = SmallestCertifiedSteps(
-      *outcome.model.field, config.integrator, config.horizon, config.max_steps);
+      *outcome.model.field, *FixedStepScheme(config.integrator), config.horizon, config.max_steps);
   if (log.size() <= 3) {  // the rule stopped because the bound held
     ASSERT_TRUE(smallest.has_value()) << outcome.steps_rule_message;
     EXPECT_LE(*smallest, outcome.model.flow.steps) << outcome.steps_rule_message;
   }
   EXPECT_EQ(outcome.model.provenance["steps_rule"]["message"], outcome.steps_rule_message);
-  config.integrator = "cvodes";
+  config.integrator = Integrator::kCvodes;
   EXPECT_THROW(config.Validate(), InputError);
 }
 
@@ -190,8 +190,8 @@ TEST(FitPipelineTest, RidgeWithSmoothnessMinimisesTheSameCostAsTheFitProblem) {
   // are two forms of one cost: at the ridge solution the fit problem's
   // gradient (latent loss, one Euler step, tikhonov = ridge_lambda) vanishes.
   FitConfig config = SmallSyntheticConfig();
-  config.solver = "ridge";
-  config.integrator = "euler";
+  config.solver = SolverType::kRidge;
+  config.integrator = Integrator::kEuler;
   config.steps = 1;
   config.loss = Loss::kLatent;
   config.certify = false;
@@ -227,7 +227,7 @@ TEST(FitPipelineTest, LeaveOneOutScoresEachDemoByTheFitWithoutIt) {
   config.features = 50;
   config.iterations = 2;
   config.certify = false;
-  config.holdout = "leave_one_out";
+  config.holdout = Holdout::kLeaveOneOut;
   const FitOutcome outcome = RunFit(config);
   const DemonstrationSet& demos = outcome.demonstrations;
   ASSERT_TRUE(outcome.holdout.is_object());
@@ -237,7 +237,7 @@ TEST(FitPipelineTest, LeaveOneOutScoresEachDemoByTheFitWithoutIt) {
 
   const int left_out = 2;
   FitConfig plain = config;
-  plain.holdout = "none";
+  plain.holdout = Holdout::kNone;
   DemonstrationSet training = demos;
   training.demos.erase(training.demos.begin() + left_out);
   const FitOutcome without = RunFit(plain, training);

@@ -104,7 +104,7 @@ features = [20, 40]
     EXPECT_EQ(p.config.features, features == 0 ? 20 : 40) << i;
     EXPECT_EQ(p.config.width, width == 0 ? 5.0 : 10.0) << i;
     EXPECT_EQ(p.config.shape, shape == 0 ? "synthetic" : "Angle") << i;
-    EXPECT_EQ(p.config.solver, "lm");  // fixed keys reach every point
+    EXPECT_EQ(p.config.solver, SolverType::kLevenbergMarquardt);  // fixed keys reach every point
     keys.insert(p.key);
   }
   EXPECT_EQ(keys.size(), points.size());

@@ -32,7 +32,7 @@ TEST(CollocationPointsTest, GridCoversTheEnlargedBoxCoordinateZeroFastest) {
 
 TEST(CollocationPointsTest, RandomPointsAreSeededAndInsideTheBox) {
   CollocationOptions options;
-  options.layout = "random";
+  options.layout = CollocationLayout::kRandom;
   options.points_per_dim = 10;
   options.box_scale = 2.0;
   const Eigen::MatrixXd a = CollocationPoints(2, options);
@@ -45,9 +45,6 @@ TEST(CollocationPointsTest, RandomPointsAreSeededAndInsideTheBox) {
 
 TEST(CollocationPointsTest, RejectsBadOptions) {
   CollocationOptions options;
-  options.layout = "hexagonal";
-  EXPECT_THROW(CollocationPoints(2, options), InputError);
-  options = CollocationOptions{};
   options.points_per_dim = 1;
   EXPECT_THROW(options.Validate(), InputError);
   options = CollocationOptions{};

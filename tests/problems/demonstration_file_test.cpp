@@ -94,9 +94,9 @@ TEST(DemonstrationCsvTest, TakesTheFilesVelocitiesUnlessToldOtherwise) {
   const DemonstrationSet from_file = FromCsv(csv);
   EXPECT_NEAR(from_file.demos[0].x_dot(0, 1), 7.0 / 4.0, 1e-15);  // range 4
   DemonstrationFileOptions options;
-  options.velocities = "differences";
+  options.velocities = VelocitySource::kDifferences;
   EXPECT_NEAR(FromCsv(csv, options).demos[0].x_dot(0, 1), 0.5, 1e-15);
-  options.velocities = "file";
+  options.velocities = VelocitySource::kFile;
   EXPECT_NEAR(FromCsv(csv, options).demos[0].x_dot(0, 0), 5.0 / 4.0, 1e-15);
   EXPECT_TRUE(Mentions(ErrorOf([&] { FromCsv(kCsv3d, options); }), {"demos.csv", "no xdot"}));
 }
@@ -125,7 +125,7 @@ TEST(DemonstrationCsvTest, UniformNormalisationKeepsRatiosAndAcceptsAConstantCoo
       "1,1,4,1\n";
   EXPECT_TRUE(Mentions(ErrorOf([&] { FromCsv(csv); }), {"coordinate x2", "uniform"}));
   DemonstrationFileOptions options;
-  options.normalisation = "uniform";
+  options.normalisation = DemoNormalisation::kUniform;
   const DemonstrationSet set = FromCsv(csv, options);
   const Eigen::VectorXd range = set.normalisation.max - set.normalisation.min;
   EXPECT_DOUBLE_EQ(range[0], 8.0);

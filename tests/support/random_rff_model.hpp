@@ -24,7 +24,7 @@ inline Model RandomRffModel(const DemonstrationSet& demos, double amplitude,
   Eigen::VectorXd theta(model.field->NumParameters());
   for (Eigen::Index p = 0; p < theta.size(); ++p) theta[p] = uniform(rng);
   model.field->SetParameters(theta);
-  model.flow.integrator = integrator;
+  model.flow.integrator = FromString<Integrator>(integrator);
   model.flow.steps = steps;
   model.flow.horizon = 1.0;
   model.goal = demos.goal;

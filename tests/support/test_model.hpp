@@ -36,7 +36,7 @@ inline Model MakeTestModel(const std::string& type, const std::string& integrato
   Model model;
   model.shape = "test";
   model.field = MakeTestField(type);
-  model.flow.integrator = integrator;
+  model.flow.integrator = FromString<Integrator>(integrator);
   model.flow.steps = 4;
   model.flow.horizon = 2.0;
   Eigen::MatrixXd L(2, 2);
