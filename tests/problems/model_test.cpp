@@ -73,7 +73,18 @@ TEST(ModelLoadTest, BadFilesGiveErrorsNamingTheFileAndTheKey) {
 
   nlohmann::json bad_integrator = good;
   bad_integrator["flow"]["integrator"] = "leapfrog";
-  ExpectLoadError(WriteFile("integrator.json", bad_integrator.dump()), "leapfrog");
+  ExpectLoadError(WriteFile("integrator.json", bad_integrator.dump()),
+                  "key 'flow.integrator': expected one of euler, rk4, cvodes, got 'leapfrog'");
+
+  nlohmann::json bad_type = good;
+  bad_type["field"]["type"] = "gp";
+  ExpectLoadError(WriteFile("type.json", bad_type.dump()),
+                  "key 'field.type': expected one of rff, igk, mlp, got 'gp'");
+
+  nlohmann::json bad_convention = good;
+  bad_convention["field"]["convention"] = 3;
+  ExpectLoadError(WriteFile("convention.json", bad_convention.dump()),
+                  "key 'field.convention': expected a string");
 
   nlohmann::json bad_version = good;
   bad_version["version"] = 99;
