@@ -133,10 +133,10 @@
 // Cost: resolution^d rollouts; "rk4": up to horizon/dt RK4 steps, 4 f(x)
 // queries each; "continuation": 1 + (number of corrections) d(x), J(x)
 // queries per continuation step. The count is set by the Newton basin of d:
-// on a smooth map a few tens per rollout; on the LASA Angle model with RFF
-// m = 900 (l = 60), RK4 K = 4 (det J from 0.002 to ~500 on the box) ~400 on
-// average against ~1400 for rk4 with dt = 0.02. Threads
-// split the grid points dynamically, one LearnedSystem each.
+// a few tens per rollout on a smooth map, more where det J varies over
+// orders of magnitude on the box (BM_Certify/continuation and /rk4 in
+// results/benchmarks measure both). Threads split the grid points dynamically, one
+// LearnedSystem each.
 #include <array>
 #include <Eigen/Core>
 #include <nlohmann/json.hpp>

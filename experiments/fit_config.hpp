@@ -5,9 +5,10 @@
 // One parser serves both: values arrive as text (TOML scalars and arrays are
 // rendered to text first) and SetKey checks them, so a bad value or an
 // unknown key is the same error wherever it came from, naming the key (and
-// the file). Defaults are the most accurate measured choice (RFF, RK4 K = 8,
-// velocity loss, LM from ridge) with the smoothness term and the det J
-// barrier on the enlarged box; every fit is certified (`certify`), and
+// the file). Defaults are the choices the studies in results/ justify (RFF,
+// RK4 K = 8, the velocity loss plus the trajectory loss with a learned A, LM
+// from ridge) with the smoothness term and the det J barrier on the
+// enlarged box; every fit is certified (`certify`), and
 // `diffeoflow fit` refuses to write a model whose certificate is violated.
 #include <cstdint>
 #include <map>
@@ -83,10 +84,9 @@ struct FitConfig {
 
   // Flow.
   Integrator integrator = Integrator::kRk4;
-  // K = 8, not the seed's 4: an RK4 step of h = T/4 = 0.5 on a field with
-  // Lip(V) ~ 50 is far from the flow (which never folds), and on the 10 LASA
-  // shapes whose unconstrained K = 4 LM fits fold, K = 8 unfolded 9 and
-  // lowered their mean RMSE (results/invertibility_k8).
+  // K = 8, not the seed's 4: a step of h = T/4 on a field as steep as the
+  // fits are is far from the exact flow (which never folds); the study of
+  // the fits that fold at K = 4 is results/invertibility_k8.
   int steps = 8;
   double horizon = 2.0;
   double rtol = 1e-6;                   // cvodes
@@ -110,16 +110,12 @@ struct FitConfig {
   // collocation_box_scale, smoothness_weight (DV), value_weight (V),
   // barrier_weight, det_floor. collocation.seed is the fit's seed.
   // Default: the barrier det J >= 0.01 at 15 x 15 points of the 3x box,
-  // with weight 1e4, so that a point at det J = 0 costs c/2 (c = N / n,
-  // about 7 on LASA), like a data point off by sqrt(c); weight 1 hardly acts
-  // (LASA DoubleBendedLine kept det J = 3e-5 and stuck rollouts with it).
-  // And the smoothness term |DV|^2 at the same points with weight 1e-3: an
-  // RFF field does not decay off the data, so without it the map can fold
-  // outside the box, where rollouts from the box go but neither the barrier
-  // nor the check grid looks (LASA Line and RShape at K = 8 stayed violated
-  // with the barrier alone). With it all 26 single-pattern LASA shapes pass
-  // the first check, so the barrier never joins, at a mean RMSE 5.9% above
-  // the unconstrained fits' (results/invertibility_k8).
+  // with weight 1e4, so that a point at det J = 0 costs c/2 (c = N / n), like
+  // a data point off by sqrt(c); a weight of 1 hardly acts. And the
+  // smoothness term |DV|^2 at the same points with weight 1e-3: an RFF field
+  // does not decay off the data, so without it the map can fold outside the
+  // box, where rollouts from the box go but neither the barrier nor the
+  // check grid looks. Both choices: results/invertibility_k8.
   CollocationOptions collocation = [] {
     CollocationOptions defaults;
     defaults.dv_weight = 1e-3;
@@ -129,9 +125,9 @@ struct FitConfig {
   }();
   // When the barrier acts, and barrier refinement. on_demand: the first fit
   // is unconstrained; the barrier joins only if that fit fails the check
-  // below, so a fit that needs no barrier pays nothing for it (on LASA Snake
-  // and Spoon, unconstrained fits that were already `checked`, the barrier
-  // from the start doubled the RMSE). from_start: the barrier acts in the
+  // below, so a fit that needs no barrier pays nothing for it (a barrier
+  // from the start costs accuracy even where the unconstrained fit was
+  // already `checked`: results/invertibility_k8). from_start: the barrier acts in the
   // first fit. Either way the barrier then sees only its points and the map
   // can fold between them, so up to barrier_rounds rounds check the fit: det
   // J on a barrier_check_points^d grid of the collocation box, and the
@@ -142,10 +138,10 @@ struct FitConfig {
   // refitted from where it is; a refit that does not improve the check
   // (fewer failures, i.e. check points with det J <= 0 plus failed
   // rollouts, or as many with a higher min det J) is undone and ends
-  // refinement. (Patches of points around those end points were tried: on
-  // LASA RShape at K = 8 they left 29 failed rollouts against 20.)
+  // refinement. (Patches of points around those end points were tried and
+  // left more failed rollouts: results/invertibility_k8.)
   BarrierSchedule barrier_schedule = BarrierSchedule::kOnDemand;
-  int barrier_rounds = 6;  // LASA PShape at K = 4 needed 5
+  int barrier_rounds = 6;
   int barrier_check_points = 81;
   // fixed: K = steps. bound: after the fit, the smallest K <= max_steps whose
   // analytic step bound certifies the map (euler, rk4), refitting from the
@@ -181,15 +177,11 @@ struct FitConfig {
   int certify_resolution = 41;          // grid points per coordinate
 
   // The Tikhonov weight the fit uses: `tikhonov` if set, else 1 for IGK and
-  // 1e-2 for RFF and MLP. At 1e-2 IGK maps fold inside the data box: on
-  // LASA Angle the plain `fit --field igk` is `violated` (det J -16 at
-  // (-0.45, 0.6), after the barrier's rounds); at 1, 25 of the 26
-  // single-pattern shapes are `checked` (results/invertibility_k8).
+  // 1e-2 for RFF and MLP: at 1e-2 IGK maps fold inside the data box
+  // (results/invertibility_k8).
   double Tikhonov() const;
-  // The defaults of the plain fit (results/accuracy, accuracy_combined_m300:
-  // on the 26 single-pattern LASA shapes the combined objective at m = 300
-  // has 0.42x the mean RMSE of the velocity loss at m = 900 and every model
-  // checked). For an RFF field fitted by LM with the velocity loss, unless
+  // The defaults of the plain fit (the study: results/accuracy,
+  // accuracy_combined_m300). For an RFF field fitted by LM with the velocity loss, unless
   // set: m = 300 features, the trajectory loss added with weight 1, and A
   // learned; otherwise m = 900, no trajectory term, and A learned only when
   // a trajectory term is there (the combinations the studies measured).

@@ -219,11 +219,10 @@ Eigen::MatrixXd ThinPoints(const Eigen::MatrixXd& points, double radius, int max
 // above det_floor there can still fold between them (the check grid, 81 x 81
 // by default, contains the certificate's 41 x 41 grid); and a map with
 // det J > 0 on every grid point can still fold between them or off the box,
-// where the certificate's rollouts get stuck (LASA Leaf_2, Sine, Sshape). A
-// stuck rollout ends at the fold, so its end point is where the barrier must
-// act. A refit can also fold the map where the barrier has no points
-// (measured on LASA CShape: min det J on the check grid from +0.005 to
-// -0.16), so a round that does not improve the check is undone.
+// where the certificate's rollouts get stuck. A stuck rollout ends at the
+// fold, so its end point is where the barrier must act. A refit can also
+// fold the map where the barrier has no points, so a round that does not
+// improve the check is undone (the cases: results/invertibility_k8).
 void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOutcome* outcome,
                    const FitObserver& observer) {
   constexpr int kMaxPointsPerRound = 256;

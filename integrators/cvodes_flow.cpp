@@ -105,8 +105,8 @@ sunrealtype ControlledBlockRmsNorm(N_Vector x, N_Vector w) {
 
 // Compiled replacements for the serial N_Vector operations CVODES uses per
 // step. Debian's libsundials_nvecserial is built without optimisation (every
-// element goes through the stack: measured ~2.5 GB/s for N_VLinearSum), and
-// these loops are ~90% of the time with sensitivities. Same semantics as the
+// element goes through the stack), and these loops dominate the time with
+// sensitivities in a profile. Same semantics as the
 // serial versions, element by element, so any aliasing of the output with an
 // input that the serial versions allow is allowed here too. The vector-array
 // operations are left unset: CVODES then calls these per vector.

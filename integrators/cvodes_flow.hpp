@@ -27,8 +27,8 @@
 // accuracy); on, all entries are weighted (sensitivity tolerances for s_p).
 // kStaggered / kSimultaneous: CVODES's own forward sensitivity module
 // (CVodeSensInit, P N_Vectors of the state's size, an all-at-once
-// sensitivity RHS); each vector operation then runs over P short vectors:
-// ~9x slower at P = 1800 on 64 and 128 points (see the benchmark).
+// sensitivity RHS); each vector operation then runs over P short vectors,
+// which is much slower at P = 1800 (the CVODES benchmarks compare them).
 //
 // Cost (d = 2, with J, RFF m = 900, P = 1800). One RHS call per point: the
 // field with D2V and ParameterJacobian (features twice, ~0.1 MFlop, and the
@@ -44,7 +44,7 @@
 // (linear sums, scalings, the fused linear combination and scale-add) are
 // replaced by compiled loops in this file (AVX2/AVX-512 clones, no FMA, so
 // bit-identical on every machine): Debian's SUNDIALS 6.4 is built without
-// optimisation and its N_VLinearSum ran at ~2.5 GB/s.
+// optimisation.
 //
 // Stacking. Points are integrated in fixed blocks of about points_per_block
 // points (sensitivity_points_per_block for kAugmented with sensitivities),
@@ -131,16 +131,15 @@ struct CvodesFlowOptions {
   // CVODES's sensitivity module (kStaggered, kSimultaneous) the cost is
   // CVODES's ~50 vector passes per step over P * block * (d + d^2) numbers,
   // whatever the block; small blocks waste fewer steps on their hardest
-  // point and stay in cache (16 measured best). Without sensitivities, 16 is
-  // also best (per-vector overhead).
+  // point and stay in cache. Without sensitivities, small blocks win too
+  // (per-vector overhead); 16 was the fastest block size measured either way.
   int points_per_block = 16;
   // The block size for kAugmented with sensitivities: one point's state is
   // then (1 + P) (d + d*d) numbers (86 kB at P = 1800, d = 2), and CVODES
   // keeps ~15 vectors of it (~1.3 MB at max order 5), so a single point per
-  // block stays near the 1 MB L2 and is stepped at its own pace (33 steps
-  // per point vs 56 per block of 4). Measured (1645 points, m = 900, CPU
-  // seconds over both threads, loaded VM): 1 point 5.8-6.4, 2: 6.2-7.1,
-  // 4: 7.2.
+  // block stays near the 1 MB L2 and is stepped at its own pace rather than
+  // its block's hardest point's; one point per block was the fastest
+  // measured.
   int sensitivity_points_per_block = 1;
   int num_threads = 1;         // parallel over blocks, one CVODES instance per thread
 

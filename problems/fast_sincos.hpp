@@ -17,10 +17,10 @@
 // c1, c2 are exactly 0 or +-1, so the blend adds no rounding.
 //
 // Range and accuracy: for |u| <= kFastSinCosMaxArgument (1e4) the error is
-// about 1 ulp: measured max |error| = 2.22e-16 (1.4 eps * max(|f|, 1/2))
-// against glibc's std::sin/std::cos on 10^6 random arguments in each of
-// |u| < 1, 10, 100, 1e4, and at multiples of pi/4 up to |u| ~ 314
-// (tests/problems/fast_sincos_test.cpp). The reduction stays accurate to
+// about 1 ulp against glibc's std::sin/std::cos: tests/problems/
+// fast_sincos_test.cpp holds it to |error| <= 4e-16 and 2 ulp on 10^6
+// random arguments in each of |u| < 1, 10, 100, 1e4, and at multiples of
+// pi/4 up to |u| ~ 314. The reduction stays accurate to
 // |u| ~ 2^29 (q P1 exact); beyond that results degrade and beyond 2^51 they
 // are meaningless. NaN and +-inf give NaN. No errno, no exceptions.
 // Never compile fast_sincos.cpp with -ffast-math (it would fold the rounding
