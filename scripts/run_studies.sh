@@ -37,7 +37,8 @@ study() {  # study name, the config keys that name its methods in the figures ("
 for name in "${studies[@]}"; do
   case "$name" in
     seed_reproduction)
-      study seed_reproduction "" seed_reproduction_ridge seed_reproduction_lm seed_reproduction_adam ;;
+      study seed_reproduction "" seed_reproduction_ridge seed_reproduction_lm seed_reproduction_adam \
+        seed_reproduction_default ;;
     hyperparameters)
       study hyperparameters "" hyperparameters_ridge hyperparameters_lm ;;
     solver_comparison)
