@@ -139,8 +139,8 @@ void CheckRk4Steps(const CertificateOptions& options) {
 }
 
 bool UseContinuation(const CertificateOptions& options, Integrator integrator) {
-  if (options.rollout == "continuation") return true;
-  if (options.rollout == "rk4") return false;
+  if (options.rollout == RolloutMethod::kContinuation) return true;
+  if (options.rollout == RolloutMethod::kRk4) return false;
   return integrator != Integrator::kCvodes;
 }
 
@@ -374,9 +374,6 @@ bool CertificateOptions::IsValid(std::string* error) const {
   if (!(attractor_speed > 0.0)) return fail("attractor_speed must be > 0");
   if (!(attractor_radius > 0.0)) return fail("attractor_radius must be > 0");
   if (threads < 1) return fail("threads must be >= 1");
-  if (rollout != "auto" && rollout != "continuation" && rollout != "rk4") {
-    return fail("rollout must be auto, continuation or rk4 (got '" + rollout + "')");
-  }
   return true;
 }
 
@@ -397,7 +394,7 @@ nlohmann::json ToJson(const Certificate& c) {
           {"verdict_line", c.VerdictLine()},
           {"integrator", ToString(c.integrator)},
           {"field", c.field},
-          {"rollout", c.rollout},
+          {"rollout", ToString(c.rollout)},
           {"rollout_evaluations", c.rollout_evaluations},
           {"lipschitz_bound", OptionalToJson(c.lipschitz_bound)},
           {"step_bound", OptionalToJson(c.step_bound)},
@@ -426,7 +423,7 @@ nlohmann::json ToJson(const CertificateOptions& o) {
           {"early_stop_fraction", o.early_stop_fraction},
           {"attractor_speed", o.attractor_speed},
           {"attractor_radius", o.attractor_radius},
-          {"rollout", o.rollout}};
+          {"rollout", ToString(o.rollout)}};
 }
 
 std::string FormatCertificateReport(const Certificate& c) {
@@ -435,7 +432,7 @@ std::string FormatCertificateReport(const Certificate& c) {
   };
   std::ostringstream out;
   out << c.VerdictLine() << "\n"
-      << "field " << c.field << ", integrator " << ToString(c.integrator) << ", rollouts by " << c.rollout
+      << "field " << c.field << ", integrator " << ToString(c.integrator) << ", rollouts by " << ToString(c.rollout)
       << "\n"
       << "lipschitz bound: " << optional(c.lipschitz_bound)
       << ", step bound h Lip(Psi): " << optional(c.step_bound)
@@ -532,7 +529,7 @@ Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
                      std::to_string(d) + " grid points, more than the limit of " +
                      FormatNumber(kMaxCertificateGridPoints));
   }
-  c.rollout = continuation ? "continuation" : "rk4";
+  c.rollout = continuation ? RolloutMethod::kContinuation : RolloutMethod::kRk4;
   c.lipschitz_bound = model.field->LipschitzBound();
   std::ostringstream why;
   if (!c.lipschitz_bound) {
@@ -644,7 +641,7 @@ Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
   why << "; grid " << options.resolution << "^" << d << " on " << FormatPoint(c.box_lower)
       << " - " << FormatPoint(c.box_upper) << ": min det J = " << FormatNumber(c.min_det_J)
       << " at " << FormatPoint(c.worst_point) << "; " << reached << " of " << n
-      << " rollouts reach the goal (" << c.rollout << ")";
+      << " rollouts reach the goal (" << ToString(c.rollout) << ")";
   if (!rollouts_ok) {
     why << " (" << c.stuck_rollouts << " stuck on a fold, " << c.diverged_rollouts
         << " diverged, " << c.spurious_attractors << " spurious attractor(s), " << moving

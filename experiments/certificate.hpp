@@ -150,6 +150,18 @@
 
 namespace diffeoflow {
 
+// How a certificate rollout is computed (section 3): kAuto picks
+// continuation unless the model integrates with cvodes.
+enum class RolloutMethod { kAuto, kContinuation, kRk4 };
+template <>
+struct EnumNames<RolloutMethod> {
+  static constexpr std::string_view kWhat = "rollout";
+  static constexpr std::array<std::pair<RolloutMethod, std::string_view>, 3> kValues = {
+      {{RolloutMethod::kAuto, "auto"},
+       {RolloutMethod::kContinuation, "continuation"},
+       {RolloutMethod::kRk4, "rk4"}}};
+};
+
 struct CertificateOptions {
   double box_scale = 3.0;       // enlarged box = data box scaled about its centre
   int resolution = 41;          // grid points per coordinate (>= 2)
@@ -160,7 +172,7 @@ struct CertificateOptions {
   double attractor_speed = 1e-3;     // |f| below this at a non-reaching end point
   double attractor_radius = 0.05;    // clustering radius of spurious attractors
   int threads = 2;
-  std::string rollout = "auto";      // "auto" | "continuation" | "rk4" (section 3)
+  RolloutMethod rollout = RolloutMethod::kAuto;
 
   // False with a message naming the offending option otherwise.
   bool IsValid(std::string* error) const;
@@ -170,7 +182,7 @@ struct Certificate {
   std::string verdict;  // "certified" | "checked" | "violated"
   Integrator integrator = Integrator::kRk4;
   std::string field;                      // the field's Name()
-  std::string rollout;                    // "continuation" | "rk4": the method used
+  RolloutMethod rollout = RolloutMethod::kContinuation;  // the method used (never kAuto)
   long long rollout_evaluations = 0;      // d(x) queries made by the rollouts
   std::optional<double> lipschitz_bound;  // bound on Lip(V)
   std::optional<double> step_bound;       // h Lip(Psi) (euler, rk4)

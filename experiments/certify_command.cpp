@@ -17,6 +17,7 @@ struct CertifyCommandState {
   std::string model_path;
   std::string json_path;
   CertificateOptions options;
+  std::string rollout = ToString(CertificateOptions().rollout);
   bool allow_unstable = false;
 };
 
@@ -26,12 +27,14 @@ void RunCertifyCommand(const CertifyCommandState& state) {
     RequireDistinctFiles(state.json_path, state.model_path, "the model file");
   }
   const Model model = Model::Load(state.model_path);
-  const Certificate certificate = CertifyModel(model, state.options);
+  CertificateOptions options = state.options;
+  options.rollout = FromString<RolloutMethod>(state.rollout);
+  const Certificate certificate = CertifyModel(model, options);
   std::cout << FormatCertificateReport(certificate) << "model " << state.model_path << "\n";
   if (!state.json_path.empty()) {
     nlohmann::json out = ToJson(certificate);
     out["model"] = state.model_path;
-    out["options"] = ToJson(state.options);
+    out["options"] = ToJson(options);
     RecordRun(&out);
     WriteFileAtomically(state.json_path, out.dump(1) + "\n");
   }
@@ -70,11 +73,11 @@ void AddCertifyCommand(CLI::App& app) {
                       "a rollout reaches when it ends this close to the goal")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
-  command->add_option("--rollout", state->options.rollout,
+  command->add_option("--rollout", state->rollout,
                       "rollout method: continuation (exact trajectory by Newton continuation on "
                       "d(x) = z(t)), rk4 (RK4 on f with step --dt), or auto (continuation unless "
                       "the model integrates with cvodes)")
-      ->check(CLI::IsMember({"auto", "continuation", "rk4"}))
+      ->check(CLI::IsMember(EnumValueNames<RolloutMethod>()))
       ->capture_default_str();
   command->add_option("--json", state->json_path, "write the certificate as JSON");
   command->add_option("--threads", state->options.threads, "threads over grid points")

@@ -342,7 +342,9 @@ PYBIND11_MODULE(_core, module) {
       .def_readwrite("attractor_speed", &CertificateOptions::attractor_speed)
       .def_readwrite("attractor_radius", &CertificateOptions::attractor_radius)
       .def_readwrite("threads", &CertificateOptions::threads)
-      .def_readwrite("rollout", &CertificateOptions::rollout);
+      .def_property(
+          "rollout", [](const CertificateOptions& o) { return ToString(o.rollout); },
+          [](CertificateOptions& o, const std::string& name) { o.rollout = FromString<RolloutMethod>(name); });
 
   py::class_<Certificate>(module, "Certificate")
       .def_property_readonly("report", [](const Certificate& c) { return FormatCertificateReport(c); })

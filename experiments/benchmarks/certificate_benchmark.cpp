@@ -46,7 +46,7 @@ void BM_Certify(benchmark::State& state, const char* method) {
   CertificateOptions options;
   options.resolution = 21;
   options.threads = 2;
-  options.rollout = method;
+  options.rollout = FromString<RolloutMethod>(method);
   Certificate certificate;
   for (auto _ : state) {
     certificate = CertifyModel(model, options);

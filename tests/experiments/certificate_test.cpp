@@ -251,11 +251,11 @@ TEST(CertificateTest, TheContinuationRolloutAgreesWithRk4OnF) {
   L << 1.2, 0.0, 0.5, 0.7;
   model.latent = LatentDynamics(L, 0.1);
   CertificateOptions continuation;
-  continuation.rollout = "continuation";
+  continuation.rollout = RolloutMethod::kContinuation;
   continuation.early_stop_fraction = 0.0;  // both run to the horizon
   continuation.horizon = 1.5;
   CertificateOptions rk4 = continuation;
-  rk4.rollout = "rk4";
+  rk4.rollout = RolloutMethod::kRk4;
   rk4.dt = 1e-3;
   LearnedSystem system(CopyModel(model));
   for (const Eigen::Vector2d& x0 : {Eigen::Vector2d(-1.2, 1.0), Eigen::Vector2d(1.4, -1.3),
@@ -288,21 +288,21 @@ TEST(CertificateTest, TheContinuationRolloutAgreesWithRk4OnF) {
 
 TEST(CertificateTest, BothRolloutMethodsAgreeOnTheVerdicts) {
   std::vector<double> fold_dets;
-  for (const std::string method : {"continuation", "rk4"}) {
+  for (const RolloutMethod method : {RolloutMethod::kContinuation, RolloutMethod::kRk4}) {
     CertificateOptions options = SmallGrid(9);
     options.rollout = method;
     const Certificate fold = CertifyModel(MakeRffModel(3.0, "euler", 1, 1.0), options);
-    EXPECT_EQ(fold.verdict, "violated") << method;
+    EXPECT_EQ(fold.verdict, "violated") << ToString(method);
     EXPECT_EQ(fold.rollout, method);
-    EXPECT_LT(fold.fraction_reaching_goal, 1.0) << method;
+    EXPECT_LT(fold.fraction_reaching_goal, 1.0) << ToString(method);
     const Certificate small = CertifyModel(MakeRffModel(1e-3, "rk4", 4, 2.0), options);
-    EXPECT_EQ(small.verdict, "certified") << method << ": " << small.explanation;
+    EXPECT_EQ(small.verdict, "certified") << ToString(method) << ": " << small.explanation;
     fold_dets.push_back(fold.min_det_J);
   }
   // The determinant check does not depend on the rollout method.
   EXPECT_EQ(fold_dets[0], fold_dets[1]);
   // "auto" is continuation for explicit schemes.
-  EXPECT_EQ(CertifyModel(MakeRffModel(0.0, "rk4", 4, 2.0), SmallGrid(3)).rollout, "continuation");
+  EXPECT_EQ(CertifyModel(MakeRffModel(0.0, "rk4", 4, 2.0), SmallGrid(3)).rollout, RolloutMethod::kContinuation);
 }
 
 double ConditionRatio(const double* J) {
@@ -318,7 +318,7 @@ TEST(CertificateTest, AContinuationRolloutIntoAFoldIsStuckThere) {
   // mostly of order 1 (checked: max > 0.1, so the test discriminates).
   const Model model = MakeRffModel(3.0, "euler", 1, 1.0);
   CertificateOptions options = SmallGrid(9);
-  options.rollout = "continuation";
+  options.rollout = RolloutMethod::kContinuation;
   LearnedSystem system(CopyModel(model));
   int stuck = 0;
   std::vector<Eigen::Vector2d> stuck_ends;
@@ -395,9 +395,7 @@ TEST(CertificateTest, BadOptionsAndBoxesThrow) {
   CertificateOptions options;
   options.resolution = 1;
   EXPECT_THROW(CertifyModel(model, kDataLower, kDataUpper, options), InputError);
-  CertificateOptions bad_method = SmallGrid(3);
-  bad_method.rollout = "euler";
-  EXPECT_THROW(CertifyModel(model, bad_method), InputError);
+  EXPECT_THROW(FromString<RolloutMethod>("euler"), InputError);
   EXPECT_THROW(CertificateRollout(model, Eigen::VectorXd::Zero(3), SmallGrid(3)), InputError);
   EXPECT_THROW(CertifyModel(model, kDataUpper, kDataLower, SmallGrid(3)), InputError);
   EXPECT_THROW(CertifyModel(model, Eigen::VectorXd::Zero(3), kDataUpper, SmallGrid(3)),
