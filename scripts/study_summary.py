@@ -11,8 +11,10 @@ e.g. a key that a row's code version did not have, stays empty), and so is
 26 single-pattern and the 4 multi-pattern LASA shapes.
 
 Per value of the key: points, mean RMSE, mean DTW per length, mean swept
-error area, mean final distance, the smallest min det J and how many rows
-have min det J <= 0, the verdict counts, mean fit time, mean time per solver
+error area, mean final distance, mean velocity RMSE on the training points
+and the largest speed ratio (max |f| there over the largest demonstrated
+speed; nan for code versions that did not record them), the smallest min
+det J and how many rows have min det J <= 0, the verdict counts, mean fit time, mean time per solver
 iteration (solver_seconds / fit_iterations: an LM iteration, an Adam epoch,
 the ridge's one solve) and the mean f(x) query time the evaluation measured. With --baseline: per shape, the RMSE of each
 other value relative to the baseline's, with the mean ratio, the ratio of the
@@ -61,9 +63,10 @@ def main():
         groups.setdefault(",".join(row[key] for key in keys), []).append(row)
 
     print(f"| {args.by} | points | failed | mean RMSE | mean DTW/length | mean swept area "
-          "| mean final distance | smallest min det J | rows with min det J <= 0 | certified "
-          "| checked | violated | mean fit s | s/iteration | query us |")
-    print("|---" * 15 + "|")
+          "| mean final distance | mean velocity RMSE | largest speed ratio | smallest min det J "
+          "| rows with min det J <= 0 | certified | checked | violated | mean fit s | s/iteration "
+          "| query us |")
+    print("|---" * 17 + "|")
     for value, group in groups.items():
         ok = [row for row in group if row["status"] == "ok"]
         verdicts = collections.Counter(row["verdict"] for row in ok)
@@ -72,12 +75,16 @@ def main():
         def mean(column):
             return statistics.fmean(number(row, column) for row in ok) if ok else float("nan")
 
+        speed_ratios = [number(row, "speed_ratio") for row in ok]
+        speed_ratios = [value for value in speed_ratios if value == value]
+        largest_speed_ratio = max(speed_ratios) if speed_ratios else float("nan")
         per_iteration = (statistics.fmean(number(row, "solver_seconds") /
                                           max(1.0, number(row, "fit_iterations")) for row in ok)
                          if ok else float("nan"))
         print(f"| {value} | {len(group)} | {len(group) - len(ok)} | {mean('rmse'):.4g} "
               f"| {mean('dtw_per_length'):.4g} | {mean('swept_error_area'):.4g} "
-              f"| {mean('final_distance'):.4g} "
+              f"| {mean('final_distance'):.4g} | {mean('velocity_rmse'):.4g} "
+              f"| {largest_speed_ratio:.4g} "
               f"| {min(dets) if dets else float('nan'):.4g} | {sum(d <= 0 for d in dets)} "
               f"| {verdicts['certified']} | {verdicts['checked']} | {verdicts['violated']} "
               f"| {mean('fit_seconds'):.3g} | {per_iteration:.3g} "
