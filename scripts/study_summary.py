@@ -14,12 +14,13 @@ Per value of the key: points, mean RMSE, mean DTW per length, mean swept
 error area, mean final distance, mean velocity RMSE on the training points
 and the largest speed ratio (max |f| there over the largest demonstrated
 speed; nan for code versions that did not record them), the smallest min
-det J and how many rows have min det J <= 0, the verdict counts, mean fit time, mean time per solver
-iteration (solver_seconds / fit_iterations: an LM iteration, an Adam epoch,
-the ridge's one solve) and the mean f(x) query time the evaluation measured. With --baseline: per shape, the RMSE of each
-other value relative to the baseline's, with the mean ratio, the ratio of the
-means and the worst shape. Rows that failed are counted and left out of the
-means.
+det J and how many rows have min det J <= 0, the verdict counts, mean fit
+time, mean time per solver iteration (solver_seconds / fit_iterations: an
+LM iteration, an Adam epoch, the ridge's one solve) and the mean f(x) query
+time the evaluation measured. With --baseline: per shape, the RMSE of each
+other value relative to the baseline's, with the mean ratio, the ratio of
+the means and the worst shape. Rows that failed are counted and left out of
+the means.
 """
 import argparse
 import collections
