@@ -40,7 +40,7 @@ for name in "${studies[@]}"; do
       study seed_reproduction "" seed_reproduction_ridge seed_reproduction_lm seed_reproduction_adam \
         seed_reproduction_default ;;
     hyperparameters)
-      study hyperparameters "" hyperparameters_ridge hyperparameters_lm ;;
+      study hyperparameters "" hyperparameters_ridge hyperparameters_lm hyperparameters_features ;;
     solver_comparison)
       # The same RFF problem (no barrier, from W = 0) for LM and Adam; the
       # Adam point is the seed reproduction's, found done in out/.
