@@ -432,8 +432,8 @@ std::string FormatCertificateReport(const Certificate& c) {
   };
   std::ostringstream out;
   out << c.VerdictLine() << "\n"
-      << "field " << c.field << ", integrator " << ToString(c.integrator) << ", rollouts by " << ToString(c.rollout)
-      << "\n"
+      << "field " << c.field << ", integrator " << ToString(c.integrator) << ", rollouts by "
+      << ToString(c.rollout) << "\n"
       << "lipschitz bound: " << optional(c.lipschitz_bound)
       << ", step bound h Lip(Psi): " << optional(c.step_bound)
       << ", bound holds: " << (c.bound_holds ? "yes" : "no") << "\n"

@@ -246,7 +246,6 @@ class ExplicitRkFlow : public Flow {
                     Eigen::MatrixXd* x_bar = nullptr) const override;
 
  private:
-
   // One point, forward: results left in ws.y/Y/dy/dY. h may differ from
   // StepSize() (the inverse's initial guess uses -h). record: fill the
   // adjoint record (s_i and DV always, S_i when want_J).

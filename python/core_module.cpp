@@ -344,7 +344,9 @@ PYBIND11_MODULE(_core, module) {
       .def_readwrite("threads", &CertificateOptions::threads)
       .def_property(
           "rollout", [](const CertificateOptions& o) { return ToString(o.rollout); },
-          [](CertificateOptions& o, const std::string& name) { o.rollout = FromString<RolloutMethod>(name); });
+          [](CertificateOptions& o, const std::string& name) {
+            o.rollout = FromString<RolloutMethod>(name);
+          });
 
   py::class_<Certificate>(module, "Certificate")
       .def_property_readonly("report", [](const Certificate& c) { return FormatCertificateReport(c); })

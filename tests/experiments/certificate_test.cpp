@@ -302,7 +302,8 @@ TEST(CertificateTest, BothRolloutMethodsAgreeOnTheVerdicts) {
   // The determinant check does not depend on the rollout method.
   EXPECT_EQ(fold_dets[0], fold_dets[1]);
   // "auto" is continuation for explicit schemes.
-  EXPECT_EQ(CertifyModel(MakeRffModel(0.0, "rk4", 4, 2.0), SmallGrid(3)).rollout, RolloutMethod::kContinuation);
+  EXPECT_EQ(CertifyModel(MakeRffModel(0.0, "rk4", 4, 2.0), SmallGrid(3)).rollout,
+            RolloutMethod::kContinuation);
 }
 
 double ConditionRatio(const double* J) {
