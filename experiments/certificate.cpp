@@ -531,16 +531,17 @@ Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
   }
   c.rollout = continuation ? RolloutMethod::kContinuation : RolloutMethod::kRk4;
   c.lipschitz_bound = model.field->LipschitzBound();
+  const std::optional<RkScheme> scheme = FixedStepScheme(c.integrator);
   std::ostringstream why;
   if (!c.lipschitz_bound) {
     why << "no Lipschitz bound for the field '" << model.field->Name() << "'";
-  } else if (!FixedStepScheme(c.integrator)) {
+  } else if (!scheme) {
     c.bound_holds = true;
     why << "exact flow of a globally Lipschitz field (Lip(V) <= "
         << FormatNumber(*c.lipschitz_bound) << ")";
   } else {
     const double h = std::abs(model.flow.horizon) / model.flow.steps;
-    c.step_bound = StepContraction(*FixedStepScheme(c.integrator), h, *c.lipschitz_bound);
+    c.step_bound = StepContraction(*scheme, h, *c.lipschitz_bound);
     c.bound_holds = *c.step_bound < 1.0;
     why << ToString(c.integrator) << " step h Lip(Psi) = " << FormatNumber(*c.step_bound)
         << (c.bound_holds ? " < 1: every step is a diffeomorphism"

@@ -44,16 +44,6 @@ double ParseReal(const std::string& key, const std::string& value, double min, b
   return parsed;
 }
 
-std::string ParseChoice(const std::string& key, const std::string& value,
-                        const std::vector<std::string>& choices) {
-  for (const auto& choice : choices) {
-    if (value == choice) return value;
-  }
-  std::string expected = "one of";
-  for (const auto& choice : choices) expected += " " + choice;
-  BadValue(key, value, expected);
-}
-
 bool ParseBool(const std::string& key, const std::string& value) {
   if (value == "true") return true;
   if (value == "false") return false;
@@ -161,23 +151,17 @@ KeyHandler RealKey(Access access, double min, bool strict, std::string help,
           [=](const C& c) { return FormatReal(read(c)); }};
 }
 
-std::string ChoiceType(const std::vector<std::string>& choices) {
-  std::string type;
-  for (const auto& choice : choices) {
-    if (!type.empty()) type += '|';
-    type += choice;
-  }
-  return type;
-}
-
 // A key whose values are the names of an enum (integrators/enum_names.hpp):
 // its choices, its parse and its read-back all come from the enum's table.
 template <typename Access>
 KeyHandler EnumKey(Access access, std::string help) {
   using Enum = std::remove_cvref_t<decltype(access(std::declval<C&>()))>;
-  const std::vector<std::string> choices = EnumValueNames<Enum>();
-  return {ChoiceType(choices), std::move(help), TomlKind::kString,
-          [=](C& c, S k, S v) { access(c) = FromString<Enum>(ParseChoice(k, v, choices)); },
+  return {JoinedValueNames<Enum>("|"), std::move(help), TomlKind::kString,
+          [=](C& c, S k, S v) {
+            const std::optional<Enum> value = TryFromString<Enum>(v);
+            if (!value) BadValue(k, v, "one of " + JoinedValueNames<Enum>(" "));
+            access(c) = *value;
+          },
           [=](const C& c) { return ToString(access(c)); }};
 }
 

@@ -57,13 +57,8 @@ class Reader {
   template <NamedEnum Enum>
   Enum Choice() const {
     const std::string name = String();
-    std::string expected;
-    for (const auto& [value, listed] : EnumNames<Enum>::kValues) {
-      if (listed == name) return value;
-      if (!expected.empty()) expected.append(", ");
-      expected.append(listed);
-    }
-    Fail("one of " + expected + ", got '" + name + "'");
+    if (const std::optional<Enum> value = TryFromString<Enum>(name)) return *value;
+    Fail("one of " + JoinedValueNames<Enum>(", ") + ", got '" + name + "'");
   }
   Eigen::VectorXd Vector(long long max_size) const {
     if (!node_.is_array()) Fail("an array of numbers");
