@@ -29,7 +29,7 @@ constexpr double kInitialStep = 0.01;
 constexpr double kMinimumStep = 1e-9;
 constexpr int kMaxAttempts = 20000;
 constexpr int kMaxCorrections = 12;
-constexpr double kNewtonTolerance = 1e-11;     // at the horizon
+constexpr double kNewtonTolerance = 1e-11;     // at the end of the rollout
 constexpr double kPathTolerance = 1e-6;        // at the points before it
 constexpr int kFastCorrections = 3;            // grow the step after at most this many
 constexpr double kGrowth = 1.5;
@@ -127,14 +127,32 @@ struct PointResult {
   int evaluations = 0;
 };
 
-// RK4 rollouts take horizon / dt steps each, counted as an int: the count
-// is checked before it is rounded (5e7 / 0.02 wrapped to a negative count).
-void CheckRk4Steps(const CertificateOptions& options) {
+// The rollout time of section 3: time_constants / lambda_min(A). A = L L^T
+// + eps I is positive definite, but a model file's eps can make lambda_min
+// tiny; the time is range-checked like a flow time.
+double RolloutTime(const Model& model, const CertificateOptions& options) {
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(model.latent.A(),
+                                                              Eigen::EigenvaluesOnly);
+  const double lambda_min = eigen.eigenvalues().minCoeff();
+  const double time = options.time_constants / lambda_min;
+  if (!(lambda_min > 0.0) || !(time <= kMaxHorizon)) {
+    throw InputError("certificate options: time_constants / lambda_min(A) = " +
+                     FormatNumber(options.time_constants) + " / " + FormatNumber(lambda_min) +
+                     " is not a rollout time in (0, " + FormatNumber(kMaxHorizon) + "]");
+  }
+  return time;
+}
+
+// RK4 rollouts take rollout_time / dt steps each, counted as an int: the
+// count is checked before it is rounded (5e7 / 0.02 wrapped to a negative
+// count).
+void CheckRk4Steps(double rollout_time, const CertificateOptions& options) {
   constexpr double kMaxRk4Steps = 1e8;
-  if (!(options.horizon / options.dt <= kMaxRk4Steps)) {
-    throw InputError("certificate options: horizon / dt = " + FormatNumber(options.horizon / options.dt) +
-                     " RK4 steps per rollout, more than the limit of 1e8 (a larger dt or a shorter "
-                     "horizon)");
+  if (!(rollout_time / options.dt <= kMaxRk4Steps)) {
+    throw InputError("certificate options: rollout time / dt = " +
+                     FormatNumber(rollout_time / options.dt) +
+                     " RK4 steps per rollout, more than the limit of 1e8 (a larger dt or fewer "
+                     "time_constants)");
   }
 }
 
@@ -178,8 +196,8 @@ bool NewtonOnBranch(GridWorker& w, double relative_tolerance, int* corrections, 
 
 // The continuation rollout of section 3 from w.x, where w.z = d(w.x) and w.J
 // are already evaluated; the end point is left in w.x (and w.z, w.J).
-void ContinuationRollout(const CertificateOptions& options, const Eigen::VectorXd& goal,
-                         GridWorker& w, PointResult* result) {
+void ContinuationRollout(const CertificateOptions& options, double rollout_time,
+                         const Eigen::VectorXd& goal, GridWorker& w, PointResult* result) {
   const Eigen::VectorXd& z_star = w.system.LatentGoal();
   const double lambda_max = w.lambda.maxCoeff();
   const double stop_distance = options.early_stop_fraction * options.goal_tolerance;
@@ -201,7 +219,7 @@ void ContinuationRollout(const CertificateOptions& options, const Eigen::VectorX
   int attempts = 0;
   bool rejected = false;
   result->status = RolloutStatus::kNotReached;
-  while (t < options.horizon) {
+  while (t < rollout_time) {
     const double distance = (w.x - goal).norm();
     if (distance <= stop_distance) break;
     if (!std::isfinite(distance) || distance > kDivergenceDistance) {
@@ -212,7 +230,7 @@ void ContinuationRollout(const CertificateOptions& options, const Eigen::VectorX
       result->status = RolloutStatus::kStuck;
       break;
     }
-    const double t_next = std::min(options.horizon, t + dt);
+    const double t_next = std::min(rollout_time, t + dt);
     w.decay = (-t_next * w.lambda.array()).exp().matrix().cwiseProduct(w.w0);
     w.target = z_star;
     w.target.noalias() += w.Q * w.decay;
@@ -234,10 +252,10 @@ void ContinuationRollout(const CertificateOptions& options, const Eigen::VectorX
       w.x += w.step;
       w.system.Map(w.x.data(), w.z.data(), w.J.data());
       ++result->evaluations;
-      // The points before the horizon only carry the path, and each Newton
+      // The points before the end only carry the path, and each Newton
       // solve aims at z(t_k) itself, so their errors do not accumulate: a
       // looser tolerance there saves a correction per step.
-      const double tolerance = t_next == options.horizon ? kNewtonTolerance : kPathTolerance;
+      const double tolerance = t_next == rollout_time ? kNewtonTolerance : kPathTolerance;
       accepted = NewtonOnBranch(w, tolerance, &corrections, &det, &first_correction) &&
                  (det > 0.0) == positive;
     } catch (const NumericalError&) {
@@ -282,8 +300,9 @@ double SpeedAtCurrentPoint(GridWorker& w) {
   return w.step.norm();
 }
 
-void CheckPoint(const CertificateOptions& options, bool continuation, const Eigen::VectorXd& goal,
-                GridWorker& w, const Eigen::VectorXd& x0, PointResult* result, double* x_end) {
+void CheckPoint(const CertificateOptions& options, double rollout_time, bool continuation,
+                const Eigen::VectorXd& goal, GridWorker& w, const Eigen::VectorXd& x0,
+                PointResult* result, double* x_end) {
   LearnedSystem& system = w.system;
   Eigen::VectorXd& x = w.x;
   x = x0;
@@ -300,13 +319,13 @@ void CheckPoint(const CertificateOptions& options, bool continuation, const Eige
 
   if (continuation) {
     if (mapped) {
-      ContinuationRollout(options, goal, w, result);
+      ContinuationRollout(options, rollout_time, goal, w, result);
     } else {
       result->status = RolloutStatus::kStuck;
     }
   } else {
-    const int num_steps = static_cast<int>(std::ceil(options.horizon / options.dt - 1e-9));
-    const double h = options.horizon / num_steps;
+    const int num_steps = static_cast<int>(std::ceil(rollout_time / options.dt - 1e-9));
+    const double h = rollout_time / num_steps;
     const double stop_distance = options.early_stop_fraction * options.goal_tolerance;
     int step = 0;
     try {
@@ -366,7 +385,9 @@ bool CertificateOptions::IsValid(std::string* error) const {
     return fail("resolution must be in [2, " + std::to_string(kMaxGridPointsPerDim) + "]");
   }
   if (!(goal_tolerance > 0.0)) return fail("goal_tolerance must be > 0");
-  if (!(horizon > 0.0) || !std::isfinite(horizon)) return fail("horizon must be > 0");
+  if (!(time_constants > 0.0) || !std::isfinite(time_constants)) {
+    return fail("time_constants must be > 0");
+  }
   if (!(dt > 0.0) || !std::isfinite(dt)) return fail("dt must be > 0");
   if (!(early_stop_fraction >= 0.0 && early_stop_fraction <= 1.0)) {
     return fail("early_stop_fraction must be in [0, 1]");
@@ -396,6 +417,7 @@ nlohmann::json ToJson(const Certificate& c) {
           {"field", c.field},
           {"rollout", ToString(c.rollout)},
           {"rollout_evaluations", c.rollout_evaluations},
+          {"rollout_time", c.rollout_time},
           {"lipschitz_bound", OptionalToJson(c.lipschitz_bound)},
           {"step_bound", OptionalToJson(c.step_bound)},
           {"bound_holds", c.bound_holds},
@@ -418,7 +440,7 @@ nlohmann::json ToJson(const CertificateOptions& o) {
   return {{"box_scale", o.box_scale},
           {"resolution", o.resolution},
           {"goal_tolerance", o.goal_tolerance},
-          {"horizon", o.horizon},
+          {"time_constants", o.time_constants},
           {"dt", o.dt},
           {"early_stop_fraction", o.early_stop_fraction},
           {"attractor_speed", o.attractor_speed},
@@ -497,9 +519,9 @@ RolloutResult CertificateRollout(const Model& model, const Eigen::VectorXd& x0,
   RolloutResult result;
   result.x.resize(x0.size());
   const bool continuation = UseContinuation(options, model.flow.integrator);
-  if (!continuation) CheckRk4Steps(options);
-  CheckPoint(options, continuation, model.goal, worker, x0,
-             &point, result.x.data());
+  const double rollout_time = RolloutTime(model, options);
+  if (!continuation) CheckRk4Steps(rollout_time, options);
+  CheckPoint(options, rollout_time, continuation, model.goal, worker, x0, &point, result.x.data());
   result.status = point.status;
   result.time = point.time;
   result.evaluations = point.evaluations;
@@ -523,7 +545,8 @@ Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
   c.integrator = model.flow.integrator;
   c.field = model.field->Name();
   const bool continuation = UseContinuation(options, c.integrator);
-  if (!continuation) CheckRk4Steps(options);
+  c.rollout_time = RolloutTime(model, options);
+  if (!continuation) CheckRk4Steps(c.rollout_time, options);
   if (std::pow(static_cast<double>(options.resolution), d) > kMaxCertificateGridPoints) {
     throw InputError("certificate options: resolution^d = " + std::to_string(options.resolution) + "^" +
                      std::to_string(d) + " grid points, more than the limit of " +
@@ -575,7 +598,7 @@ Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
   Eigen::MatrixXd ends(d, n);
   const int num_threads = std::max(1, std::min(options.threads, n));
   std::atomic<int> next{0};
-  // Rollouts differ a lot in length (early stop vs. full horizon), so the
+  // Rollouts differ a lot in length (early stop vs. the full rollout time), so the
   // threads take points one at a time instead of a static partition; each
   // point's result is its own, so the outcome does not depend on the order.
   ParallelFor(num_threads, num_threads, [&](int, int, int) {
@@ -583,7 +606,8 @@ Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
     Eigen::VectorXd x0(d);
     for (int p = next++; p < n; p = next++) {
       x0 = points.col(p);
-      CheckPoint(options, continuation, model.goal, worker, x0, &results[p], ends.col(p).data());
+      CheckPoint(options, c.rollout_time, continuation, model.goal, worker, x0, &results[p],
+                 ends.col(p).data());
     }
   });
 
@@ -642,7 +666,9 @@ Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
   why << "; grid " << options.resolution << "^" << d << " on " << FormatPoint(c.box_lower)
       << " - " << FormatPoint(c.box_upper) << ": min det J = " << FormatNumber(c.min_det_J)
       << " at " << FormatPoint(c.worst_point) << "; " << reached << " of " << n
-      << " rollouts reach the goal (" << ToString(c.rollout) << ")";
+      << " rollouts reach the goal (" << ToString(c.rollout) << ", time "
+      << FormatNumber(c.rollout_time) << " = " << FormatNumber(options.time_constants)
+      << " / lambda_min(A))";
   if (!rollouts_ok) {
     why << " (" << c.stuck_rollouts << " stuck on a fold, " << c.diverged_rollouts
         << " diverged, " << c.spurious_attractors << " spurious attractor(s), " << moving
@@ -658,7 +684,7 @@ Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
     c.verdict = "violated";
     if (!det_ok) why << "; d folds: det J <= 0 at " << FormatPoint(c.worst_point);
     if (c.bound_holds) {
-      why << "; the bound holds, so the failure is numerical (horizon, dt or tolerance)";
+      why << "; the bound holds, so the failure is numerical (time_constants, dt or tolerance)";
     }
   } else {
     c.verdict = c.bound_holds ? "certified" : "checked";

@@ -50,7 +50,11 @@
 //    kMaxCertificateGridPoints, so resolution <= 158 at d = 3, 44 at d = 4)
 //    and the d x d solves (closed form at d = 2, partial-pivoting LU else). At each point:
 //    det J(x) (min and the argmin: worst_point), and a rollout of
-//    xdot = f(x) = -J(x)^-1 A (d(x) - z*) (LearnedSystem) up to horizon.
+//    xdot = f(x) = -J(x)^-1 A (d(x) - z*) (LearnedSystem) for the rollout
+//    time time_constants / lambda_min(A): a number of time constants of the
+//    slowest latent mode, so that a learned A with a slow direction gets the
+//    time its trajectories need (near x* the linearisation -J^-1 A J has the
+//    spectrum of A, so the approach there is no faster than lambda_min).
 //    A rollout
 //      - reaches when |x - x*| <= goal_tolerance at its end; it is stopped
 //        early once |x - x*| <= early_stop_fraction * goal_tolerance (near a
@@ -79,7 +83,7 @@
 //    second-order term), the corrector Newton on d(x) = z(t_{k+1}) from x_p:
 //      x <- x - J(x)^-1 (d(x) - z(t_{k+1}))
 //    to max_a |d(x) - z|_a <= tol max(1, max_a |z|_a), tol = 1e-11 at the
-//    horizon and 1e-6 at the points before it (each corrector aims at
+//    end of the rollout and 1e-6 at the points before it (each corrector aims at
 //    z(t_{k+1}) itself, so path errors do not accumulate; they only move the
 //    start of the next corrector). A step is accepted only if
 //      - |x_p - x_k| and the first correction are at most 0.2 (normalised
@@ -102,9 +106,9 @@
 //    rollout is stuck: continuation cannot proceed, i.e. the branch turns
 //    back at a fold of d (J singular on the way; the tests check that the
 //    stuck end points have sigma_min(J) / sigma_max(J) < 1e-3). The end point is the
-//    preimage of z(horizon) on the branch (or the early-stop point); it
+//    preimage of z(rollout_time) on the branch (or the early-stop point); it
 //    reaches iff it is within goal_tolerance of x*. A non-reaching end point
-//    is a near-root of d(x) = z*, i.e. (up to |exp(-A horizon)|) another
+//    is a near-root of d(x) = z*, i.e. (up to |exp(-A rollout_time)|) another
 //    equilibrium of f: a spurious attractor, clustered as above.
 //    Relative to "rk4" this checks the same properties of the true
 //    trajectory, without RK4's truncation error (which near a fold, where f
@@ -130,7 +134,7 @@
 //    increasing in h and decreasing in K, so the K that certify form an
 //    interval [K_min, inf) and K_min is found by bisection.
 //
-// Cost: resolution^d rollouts; "rk4": up to horizon/dt RK4 steps, 4 f(x)
+// Cost: resolution^d rollouts; "rk4": up to rollout_time/dt RK4 steps, 4 f(x)
 // queries each; "continuation": 1 + (number of corrections) d(x), J(x)
 // queries per continuation step. The count is set by the Newton basin of d:
 // a few tens per rollout on a smooth map, more where det J varies over
@@ -166,7 +170,7 @@ struct CertificateOptions {
   double box_scale = 3.0;       // enlarged box = data box scaled about its centre
   int resolution = 41;          // grid points per coordinate (>= 2)
   double goal_tolerance = 1e-2; // normalised units
-  double horizon = 20.0;        // rollout time (latent time units)
+  double time_constants = 20.0; // rollout time in units of 1 / lambda_min(A)
   double dt = 0.02;             // RK4 step of the rollouts (rollout "rk4" only)
   double early_stop_fraction = 0.1;  // stop once within this fraction of goal_tolerance
   double attractor_speed = 1e-3;     // |f| below this at a non-reaching end point
@@ -184,6 +188,7 @@ struct Certificate {
   std::string field;                      // the field's Name()
   RolloutMethod rollout = RolloutMethod::kContinuation;  // the method used (never kAuto)
   long long rollout_evaluations = 0;      // d(x) queries made by the rollouts
+  double rollout_time = 0.0;              // time_constants / lambda_min(A)
   std::optional<double> lipschitz_bound;  // bound on Lip(V)
   std::optional<double> step_bound;       // h Lip(Psi) (euler, rk4)
   bool bound_holds = false;
@@ -226,7 +231,7 @@ struct EnumNames<RolloutStatus> {
 struct RolloutResult {
   RolloutStatus status = RolloutStatus::kNotReached;
   Eigen::VectorXd x;          // end point
-  double time = 0.0;          // time reached (< horizon on early stop or when stuck)
+  double time = 0.0;          // time reached (< rollout_time on early stop or when stuck)
   double end_speed = 0.0;     // |f(x)| at the end (NaN when undefined)
   int evaluations = 0;        // d(x) queries (one per f query for rk4)
 };

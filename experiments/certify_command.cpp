@@ -62,7 +62,8 @@ void AddCertifyCommand(CLI::App& app) {
   command->add_option("--resolution", state->options.resolution, "grid points per coordinate")
       ->check(CLI::Range(2, kMaxGridPointsPerDim))
       ->capture_default_str();
-  command->add_option("--horizon", state->options.horizon, "rollout time")
+  command->add_option("--time-constants", state->options.time_constants,
+                      "rollout time in time constants 1 / lambda_min(A) of the slowest latent mode")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
   command->add_option("--dt", state->options.dt,

@@ -336,7 +336,7 @@ PYBIND11_MODULE(_core, module) {
       .def_readwrite("box_scale", &CertificateOptions::box_scale)
       .def_readwrite("resolution", &CertificateOptions::resolution)
       .def_readwrite("goal_tolerance", &CertificateOptions::goal_tolerance)
-      .def_readwrite("horizon", &CertificateOptions::horizon)
+      .def_readwrite("time_constants", &CertificateOptions::time_constants)
       .def_readwrite("dt", &CertificateOptions::dt)
       .def_readwrite("early_stop_fraction", &CertificateOptions::early_stop_fraction)
       .def_readwrite("attractor_speed", &CertificateOptions::attractor_speed)

@@ -140,15 +140,16 @@ class Model:
         return path
 
     def certify(self, box_scale: float = 3.0, resolution: int = 41, goal_tolerance: float = 1e-2,
-                horizon: float = 20.0, dt: float = 0.02, rollout: str = "auto",
+                time_constants: float = 20.0, dt: float = 0.02, rollout: str = "auto",
                 threads: int = 2) -> Certificate:
         """The certificate on the data box [-0.5, 0.5]^d enlarged box_scale times, as
-        `diffeoflow certify` computes it (same defaults)."""
+        `diffeoflow certify` computes it (same defaults). Rollouts last time_constants
+        / lambda_min(A), the slowest latent mode's time constant times time_constants."""
         options = _core.CertificateOptions()
         options.box_scale = float(box_scale)
         options.resolution = _integer("resolution", resolution)
         options.goal_tolerance = float(goal_tolerance)
-        options.horizon = float(horizon)
+        options.time_constants = float(time_constants)
         options.dt = float(dt)
         options.rollout = str(rollout)
         options.threads = _integer("threads", threads)

@@ -135,10 +135,11 @@ TEST(CertificateTest, TheDataBoxOverloadAndTheReportAgree) {
 }
 
 TEST(CertificateTest, ARolloutThatCannotReachInTimeViolates) {
-  // The zero field, but too short a horizon: exp(-0.5) of the way remains.
+  // The zero field, but too short a rollout (A = I: half a time unit):
+  // exp(-0.5) of the way remains.
   Model model = MakeRffModel(0.0, "rk4", 4, 2.0);
   CertificateOptions options = SmallGrid(5);
-  options.horizon = 0.5;
+  options.time_constants = 0.5;
   const Certificate c = CertifyModel(model, kDataLower, kDataUpper, options);
   EXPECT_EQ(c.verdict, "violated");
   EXPECT_EQ(c.min_det_J, 1.0);
@@ -149,6 +150,37 @@ TEST(CertificateTest, ARolloutThatCannotReachInTimeViolates) {
   // distance by exp(-0.5) (RK4 with dt = 0.02: to ~1e-10).
   EXPECT_EQ(c.worst_rollout_start, Eigen::Vector2d(-1.5, 1.5));
   EXPECT_NEAR(c.worst_rollout_end_distance, std::hypot(1.8, 1.7) * std::exp(-0.5), 1e-8);
+  EXPECT_EQ(c.rollout_time, 0.5);
+}
+
+TEST(CertificateTest, TheRolloutTimeFollowsTheSlowestLatentRate) {
+  // The zero field (d = identity, certified by the step bound) with A =
+  // diag(0.05, 1.05): f = -A (x - x*). Twenty time units (exp(-1) left in
+  // the slow coordinate) are not enough; twenty time constants of the slow
+  // mode, 400 units, are, and both rollout methods agree on it.
+  Model model = MakeRffModel(0.0, "rk4", 4, 2.0);
+  Eigen::Matrix2d L;
+  L << 0.0, 0.0, 0.0, 1.0;
+  model.latent = LatentDynamics(L, 0.05);
+  for (RolloutMethod method : {RolloutMethod::kContinuation, RolloutMethod::kRk4}) {
+    CertificateOptions options = SmallGrid(5);
+    options.rollout = method;
+    const Certificate c = CertifyModel(model, kDataLower, kDataUpper, options);
+    EXPECT_EQ(c.verdict, "certified") << c.explanation;
+    EXPECT_DOUBLE_EQ(c.rollout_time, 20.0 / 0.05);
+    EXPECT_EQ(c.fraction_reaching_goal, 1.0);
+    options.time_constants = 20.0 * 0.05;  // twenty time units
+    const Certificate short_rollouts = CertifyModel(model, kDataLower, kDataUpper, options);
+    EXPECT_EQ(short_rollouts.verdict, "violated") << short_rollouts.explanation;
+    EXPECT_DOUBLE_EQ(short_rollouts.rollout_time, 20.0);
+    // Starts at x_0 = -1.5 are 1.8 from x* = (0.3, -0.2) in the slow
+    // coordinate; the fast one has decayed by exp(-21).
+    EXPECT_NEAR(short_rollouts.worst_rollout_end_distance, 1.8 * std::exp(-1.0), 1e-6);
+  }
+  // A positive definite A so slow that the rollout time leaves the range
+  // of flow times is refused, not rolled out.
+  model.latent = LatentDynamics(L, 1e-300);
+  EXPECT_THROW(CertifyModel(model, kDataLower, kDataUpper, SmallGrid(3)), InputError);
 }
 
 TEST(CertificateTest, StepContractionIsHLForEulerAndTheRk4PolynomialMonotone) {
@@ -252,8 +284,11 @@ TEST(CertificateTest, TheContinuationRolloutAgreesWithRk4OnF) {
   model.latent = LatentDynamics(L, 0.1);
   CertificateOptions continuation;
   continuation.rollout = RolloutMethod::kContinuation;
-  continuation.early_stop_fraction = 0.0;  // both run to the horizon
-  continuation.horizon = 1.5;
+  continuation.early_stop_fraction = 0.0;  // both run to the end
+  // 1.5 time units: time_constants / lambda_min(A).
+  const double lambda_min =
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d>(model.latent.A()).eigenvalues().minCoeff();
+  continuation.time_constants = 1.5 * lambda_min;
   CertificateOptions rk4 = continuation;
   rk4.rollout = RolloutMethod::kRk4;
   rk4.dt = 1e-3;
@@ -264,7 +299,7 @@ TEST(CertificateTest, TheContinuationRolloutAgreesWithRk4OnF) {
     const RolloutResult b = CertificateRollout(model, x0, rk4);
     EXPECT_EQ(a.status, RolloutStatus::kNotReached);  // 1.5 time units are too short
     EXPECT_EQ(b.status, RolloutStatus::kNotReached);
-    EXPECT_EQ(a.time, 1.5);
+    EXPECT_DOUBLE_EQ(a.time, 1.5);
     EXPECT_NEAR(b.time, 1.5, 1e-12);
     // The continuation end is exact to the Newton tolerance (1e-11 in z,
     // ~1e-11 / sigma_min(J) in x, sigma_min ~ 1 for this small field); RK4
@@ -314,7 +349,7 @@ double ConditionRatio(const double* J) {
 
 TEST(CertificateTest, AContinuationRolloutIntoAFoldIsStuckThere) {
   // The one-step Euler fold model: rollouts run into det J = 0. Where the
-  // continuation stops before the horizon, the end point must be at a fold:
+  // continuation stops before the end of the rollout, the end point must be at a fold:
   // sigma_min(J) / sigma_max(J) below 1e-3 there, while on the grid it is
   // mostly of order 1 (checked: max > 0.1, so the test discriminates).
   const Model model = MakeRffModel(3.0, "euler", 1, 1.0);
@@ -334,7 +369,7 @@ TEST(CertificateTest, AContinuationRolloutIntoAFoldIsStuckThere) {
       if (r.status != RolloutStatus::kStuck) continue;
       ++stuck;
       stuck_ends.push_back(r.x);
-      EXPECT_LT(r.time, options.horizon);
+      EXPECT_LT(r.time, options.time_constants);  // A = I
       system.Map(r.x.data(), z, J);
       EXPECT_LT(ConditionRatio(J), 1e-3) << r.x.transpose();
     }

@@ -302,16 +302,17 @@ TEST_F(HardeningTest, OutputsNeverReplaceTheDataFile) {
   EXPECT_EQ(ReadFile(Path("data/Angle.mat")), original);
 }
 
-// RK4 rollouts of horizon / dt steps: 5e7 / 0.02 wrapped the int step
-// count, and a model `checked` at 4e7 came out `violated` at 5e7.
+// RK4 rollouts of rollout time / dt steps: 5e7 / 0.02 wrapped the int step
+// count, and a model `checked` at 4e7 came out `violated` at 5e7 (A = I
+// here, so the time in time constants is the time).
 TEST_F(HardeningTest, CertificateRolloutCountsAreChecked) {
   Write("model.json", ModelJson().dump());
   const std::string certify = "certify " + Path("model.json") + " --resolution 5 --rollout rk4";
-  ExpectUserError(Cli(certify + " --horizon 5e7"), {"horizon / dt = 2.5e+09 RK4 steps per rollout",
-                                                     "more than the limit of 1e8"});
-  // Continuation needs no step count: any horizon works, with one verdict.
-  const Run short_run = Cli("certify " + Path("model.json") + " --resolution 5 --horizon 4e7");
-  const Run long_run = Cli("certify " + Path("model.json") + " --resolution 5 --horizon 5e7");
+  ExpectUserError(Cli(certify + " --time-constants 5e7"),
+                  {"rollout time / dt = 2.5e+09 RK4 steps per rollout", "more than the limit of 1e8"});
+  // Continuation needs no step count: any rollout time works, with one verdict.
+  const Run short_run = Cli("certify " + Path("model.json") + " --resolution 5 --time-constants 4e7");
+  const Run long_run = Cli("certify " + Path("model.json") + " --resolution 5 --time-constants 5e7");
   EXPECT_EQ(short_run.status, long_run.status);
   EXPECT_EQ(short_run.out.substr(0, short_run.out.find('\n')), long_run.out.substr(0, long_run.out.find('\n')));
 }
