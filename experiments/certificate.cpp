@@ -399,7 +399,7 @@ bool CertificateOptions::IsValid(std::string* error) const {
 }
 
 std::string Certificate::VerdictLine() const {
-  if (verdict != "violated") return verdict;
+  if (verdict != Verdict::kViolated) return ToString(verdict);
   if (!(min_det_J > 0.0)) {
     return "violated at " + FormatPoint(worst_point) + ": det J = " + FormatNumber(min_det_J);
   }
@@ -411,7 +411,7 @@ std::string Certificate::VerdictLine() const {
 }
 
 nlohmann::json ToJson(const Certificate& c) {
-  return {{"verdict", c.verdict},
+  return {{"verdict", ToString(c.verdict)},
           {"verdict_line", c.VerdictLine()},
           {"integrator", ToString(c.integrator)},
           {"field", c.field},
@@ -681,13 +681,13 @@ Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
         << FormatNumber(c.worst_rollout_end_distance) << " from x*)";
   }
   if (!det_ok || !rollouts_ok) {
-    c.verdict = "violated";
+    c.verdict = Verdict::kViolated;
     if (!det_ok) why << "; d folds: det J <= 0 at " << FormatPoint(c.worst_point);
     if (c.bound_holds) {
       why << "; the bound holds, so the failure is numerical (time_constants, dt or tolerance)";
     }
   } else {
-    c.verdict = c.bound_holds ? "certified" : "checked";
+    c.verdict = c.bound_holds ? Verdict::kCertified : Verdict::kChecked;
   }
   c.explanation = why.str();
   return c;

@@ -182,8 +182,19 @@ struct CertificateOptions {
   bool IsValid(std::string* error) const;
 };
 
+// Section 4.
+enum class Verdict { kCertified, kChecked, kViolated };
+template <>
+struct EnumNames<Verdict> {
+  static constexpr std::string_view kWhat = "verdict";
+  static constexpr std::array<std::pair<Verdict, std::string_view>, 3> kValues = {
+      {{Verdict::kCertified, "certified"},
+       {Verdict::kChecked, "checked"},
+       {Verdict::kViolated, "violated"}}};
+};
+
 struct Certificate {
-  std::string verdict;  // "certified" | "checked" | "violated"
+  Verdict verdict = Verdict::kViolated;
   Integrator integrator = Integrator::kRk4;
   std::string field;                      // the field's Name()
   RolloutMethod rollout = RolloutMethod::kContinuation;  // the method used (never kAuto)

@@ -38,7 +38,7 @@ void RunCertifyCommand(const CertifyCommandState& state) {
     RecordRun(&out);
     WriteFileAtomically(state.json_path, out.dump(1) + "\n");
   }
-  if (certificate.verdict == "violated" && !state.allow_unstable) {
+  if (certificate.verdict == Verdict::kViolated && !state.allow_unstable) {
     throw NumericalError(certificate.VerdictLine());
   }
 }

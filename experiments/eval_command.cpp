@@ -204,7 +204,7 @@ void RunEvalCommand(EvalCommandState state) {
   outputs_together.Commit();
   if (!state.plot_path.empty()) std::cout << "figure written to " << state.plot_path << "\n";
   // Last, so the files above are complete and record the verdict either way.
-  if (certificate && certificate->verdict == "violated" && !state.allow_unstable) {
+  if (certificate && certificate->verdict == Verdict::kViolated && !state.allow_unstable) {
     throw NumericalError(certificate->VerdictLine());
   }
 }

@@ -83,7 +83,7 @@ void RunFitCommand(const FitCommandState& state, CLI::App& command) {
   if (!outcome.steps_rule_message.empty()) std::cout << "steps rule: " << outcome.steps_rule_message << "\n";
   if (outcome.certificate) {
     std::cout << FormatCertificateReport(*outcome.certificate);
-    if (outcome.certificate->verdict == "violated" && !state.allow_unstable) {
+    if (outcome.certificate->verdict == Verdict::kViolated && !state.allow_unstable) {
       throw NumericalError(outcome.certificate->VerdictLine() +
                            "; no model written (--allow-unstable writes it anyway)");
     }

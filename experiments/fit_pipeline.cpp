@@ -196,7 +196,7 @@ struct RefinementCheck {
     return folded + certificate.grid_points -
            static_cast<int>(std::lround(certificate.fraction_reaching_goal * certificate.grid_points));
   }
-  bool Passes() const { return min_det > 0.0 && certificate.verdict != "violated"; }
+  bool Passes() const { return min_det > 0.0 && certificate.verdict != Verdict::kViolated; }
 };
 
 // Greedy thinning in order: a point is kept unless it lies within radius of
@@ -265,7 +265,7 @@ void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOu
                             {"below_floor", current.below_floor.size()},
                             {"min_det_J", current.min_det},
                             {"failed_rollouts", current.certificate.failed_rollout_ends.cols()},
-                            {"verdict", current.certificate.verdict}};
+                            {"verdict", ToString(current.certificate.verdict)}};
     if (current.Passes() || round > config.barrier_rounds) {
       log.push_back(entry);
       break;
@@ -368,7 +368,7 @@ nlohmann::json LeaveOneOut(const FitConfig& config, const DemonstrationSet& demo
     const FitOutcome fit = RunFit(held_out_config, training, observer);
     nlohmann::json entry = {{"demo", left_out},
                             {"fit_termination", ToString(fit.summary.termination_type)},
-                            {"verdict", fit.certificate ? fit.certificate->verdict : "none"}};
+                            {"verdict", fit.certificate ? ToString(fit.certificate->verdict) : "none"}};
     if (!fit.summary.IsSolutionUsable()) {
       throw NumericalError("holdout: the fit without demo " + std::to_string(left_out) +
                            " failed: " + fit.summary.BriefReport());

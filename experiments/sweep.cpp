@@ -219,7 +219,7 @@ int CountOf(const json& array, const std::string& value) {
   return static_cast<int>(std::count(array.begin(), array.end(), json(value)));
 }
 
-std::string Verdict(const json& result) {
+std::string VerdictName(const json& result) {
   const json verdict = At(result, "/verdict");
   return verdict.is_string() ? verdict.get<std::string>() : kNoVerdict;
 }
@@ -528,7 +528,7 @@ json RunPoint(const StudyPoint& point, const std::string& study_name, const std:
     times["solver_seconds"] = outcome.summary.wall_time_seconds;
     times["stages"] = outcome.stage_seconds.ToJson();
     if (outcome.certificate) {
-      result["verdict"] = outcome.certificate->verdict;
+      result["verdict"] = ToString(outcome.certificate->verdict);
       result["certificate"] = ToJson(*outcome.certificate);
     }
     if (!outcome.summary.IsSolutionUsable()) {
@@ -584,11 +584,10 @@ std::vector<std::string> TableColumns() {
 }
 
 void ValidateTableOptions(const TableOptions& options) {
-  const std::set<std::string> allowed = {"certified", "checked", "violated", kNoVerdict};
   for (const auto& verdict : options.verdicts) {
-    if (allowed.count(verdict) == 0) {
-      throw InputError("--verdict: unknown verdict '" + verdict +
-                       "' (expected certified, checked, violated or none)");
+    if (verdict != kNoVerdict && !TryFromString<Verdict>(verdict)) {
+      throw InputError("--verdict: unknown verdict '" + verdict + "' (expected " +
+                       JoinedValueNames<Verdict>(", ") + " or " + kNoVerdict + ")");
     }
   }
   if (!options.sort_by.empty()) {
@@ -619,7 +618,7 @@ Table BuildTable(const std::vector<json>& results) {
     }
     for (const auto& column : ResultColumns()) {
       if (column.name == "verdict") {
-        row.push_back(Verdict(*result));
+        row.push_back(VerdictName(*result));
       } else if (column.name == "integrated_rollouts") {
         const json methods = At(*result, "/evaluation/rollout_methods");
         row.push_back(methods.is_array() ? std::to_string(CountOf(methods, "integrated")) : "");
@@ -945,7 +944,7 @@ SweepReport RunSweep(const Study& study, const std::string& study_text,
           *log << "[" << progress_line() << "] point " << point.index << " (" << PointLabel(study, point)
                << "): " << (failed ? "failed: " + result.value("error", "") : "ok")
                << ", rmse " << Shorten(CellText(At(result, "/evaluation/mean/rmse")), 4)
-               << ", verdict " << Verdict(result) << ", "
+               << ", verdict " << VerdictName(result) << ", "
                << Shorten(CellText(At(result, "/times/point_seconds")), 3) << " s\n";
         }
       } catch (...) {

@@ -264,7 +264,7 @@ std::unique_ptr<PyModel> Fit(const std::map<std::string, std::string>& keys,
   if (!outcome.summary.IsSolutionUsable()) {
     throw NumericalError("the solver failed (" + outcome.summary.message + "); no model");
   }
-  if (outcome.certificate && outcome.certificate->verdict == "violated" && !allow_unstable) {
+  if (outcome.certificate && outcome.certificate->verdict == Verdict::kViolated && !allow_unstable) {
     throw NumericalError(outcome.certificate->VerdictLine() +
                          "; no model (allow_unstable=True returns it anyway)");
   }

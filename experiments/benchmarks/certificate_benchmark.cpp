@@ -55,7 +55,7 @@ void BM_Certify(benchmark::State& state, const char* method) {
   state.counters["queries_per_rollout"] =
       static_cast<double>(certificate.rollout_evaluations) / certificate.grid_points;
   state.counters["fraction_reaching"] = certificate.fraction_reaching_goal;
-  state.SetLabel(certificate.verdict);
+  state.SetLabel(ToString(certificate.verdict));
 }
 
 BENCHMARK_CAPTURE(BM_Certify, continuation, "continuation")->Unit(benchmark::kMillisecond);

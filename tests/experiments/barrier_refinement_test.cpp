@@ -90,7 +90,7 @@ TEST(BarrierRefinementTest, FindsTheFoldOnItsCheckGridAndRemovesIt) {
   EXPECT_TRUE(outcome.summary.IsSolutionUsable()) << outcome.summary.BriefReport();
   // The last check's certificate is the final model's.
   ASSERT_TRUE(outcome.certificate.has_value());
-  EXPECT_NE(outcome.certificate->verdict, "violated") << outcome.certificate->VerdictLine();
+  EXPECT_NE(outcome.certificate->verdict, Verdict::kViolated) << outcome.certificate->VerdictLine();
   EXPECT_EQ(outcome.certificate->grid_points, 11 * 11);
 }
 
@@ -121,7 +121,7 @@ TEST(BarrierRefinementTest, ARefitThatFoldsTheMapFurtherIsUndone) {
   EXPECT_EQ(outcome.model.field->Parameters(), before);
   EXPECT_EQ(outcome.barrier_points_added.cols(), 0);
   ASSERT_TRUE(outcome.certificate.has_value());
-  EXPECT_EQ(outcome.certificate->verdict, "violated");  // of the restored start
+  EXPECT_EQ(outcome.certificate->verdict, Verdict::kViolated);  // of the restored start
 }
 
 TEST(BarrierRefinementTest, ARefitThatChangesNothingEndsRefinement) {

@@ -67,7 +67,7 @@ TEST(CertificateTest, AFoldIsViolatedAtAPointWhereDetJIsNotPositive) {
   // x + V(x) folds.
   const Model model = MakeRffModel(3.0, "euler", 1, 1.0);
   const Certificate c = CertifyModel(model, kDataLower, kDataUpper, SmallGrid(21));
-  EXPECT_EQ(c.verdict, "violated") << c.explanation;
+  EXPECT_EQ(c.verdict, Verdict::kViolated) << c.explanation;
   ASSERT_TRUE(c.step_bound.has_value());
   EXPECT_GT(*c.step_bound, 1.0);
   EXPECT_FALSE(c.bound_holds);
@@ -90,7 +90,7 @@ TEST(CertificateTest, AFoldIsViolatedAtAPointWhereDetJIsNotPositive) {
 TEST(CertificateTest, ASmallFieldIsCertified) {
   const Model model = MakeRffModel(1e-3, "rk4", 4, 2.0);
   const Certificate c = CertifyModel(model, kDataLower, kDataUpper, SmallGrid(9));
-  EXPECT_EQ(c.verdict, "certified") << c.explanation;
+  EXPECT_EQ(c.verdict, Verdict::kCertified) << c.explanation;
   EXPECT_TRUE(c.bound_holds);
   ASSERT_TRUE(c.step_bound.has_value());
   EXPECT_LT(*c.step_bound, 1.0);
@@ -107,7 +107,7 @@ TEST(CertificateTest, TheZeroFieldHasOneAttractorAndUnitDeterminant) {
   // V = 0: d = identity, f = -(x - x*), J = I exactly.
   Model model = MakeRffModel(0.0, "rk4", 4, 2.0);
   const Certificate c = CertifyModel(model, kDataLower, kDataUpper, SmallGrid(11));
-  EXPECT_EQ(c.verdict, "certified") << c.explanation;
+  EXPECT_EQ(c.verdict, Verdict::kCertified) << c.explanation;
   EXPECT_EQ(*c.lipschitz_bound, 0.0);
   EXPECT_EQ(c.min_det_J, 1.0);
   EXPECT_EQ(c.fraction_reaching_goal, 1.0);
@@ -141,7 +141,7 @@ TEST(CertificateTest, ARolloutThatCannotReachInTimeViolates) {
   CertificateOptions options = SmallGrid(5);
   options.time_constants = 0.5;
   const Certificate c = CertifyModel(model, kDataLower, kDataUpper, options);
-  EXPECT_EQ(c.verdict, "violated");
+  EXPECT_EQ(c.verdict, Verdict::kViolated);
   EXPECT_EQ(c.min_det_J, 1.0);
   EXPECT_LT(c.fraction_reaching_goal, 1.0);
   EXPECT_EQ(c.VerdictLine().rfind("violated: ", 0), 0u) << c.VerdictLine();
@@ -166,12 +166,12 @@ TEST(CertificateTest, TheRolloutTimeFollowsTheSlowestLatentRate) {
     CertificateOptions options = SmallGrid(5);
     options.rollout = method;
     const Certificate c = CertifyModel(model, kDataLower, kDataUpper, options);
-    EXPECT_EQ(c.verdict, "certified") << c.explanation;
+    EXPECT_EQ(c.verdict, Verdict::kCertified) << c.explanation;
     EXPECT_DOUBLE_EQ(c.rollout_time, 20.0 / 0.05);
     EXPECT_EQ(c.fraction_reaching_goal, 1.0);
     options.time_constants = 20.0 * 0.05;  // twenty time units
     const Certificate short_rollouts = CertifyModel(model, kDataLower, kDataUpper, options);
-    EXPECT_EQ(short_rollouts.verdict, "violated") << short_rollouts.explanation;
+    EXPECT_EQ(short_rollouts.verdict, Verdict::kViolated) << short_rollouts.explanation;
     EXPECT_DOUBLE_EQ(short_rollouts.rollout_time, 20.0);
     // Starts at x_0 = -1.5 are 1.8 from x* = (0.3, -0.2) in the slow
     // coordinate; the fast one has decayed by exp(-21).
@@ -272,7 +272,7 @@ TEST(CertificateTest, CvodesModelsHoldTheBoundByConstruction) {
   EXPECT_TRUE(c.bound_holds);
   EXPECT_FALSE(c.step_bound.has_value());
   EXPECT_NE(c.explanation.find("exact flow of a globally Lipschitz field"), std::string::npos);
-  EXPECT_EQ(c.verdict, "certified") << c.explanation;
+  EXPECT_EQ(c.verdict, Verdict::kCertified) << c.explanation;
 }
 
 TEST(CertificateTest, TheContinuationRolloutAgreesWithRk4OnF) {
@@ -327,11 +327,11 @@ TEST(CertificateTest, BothRolloutMethodsAgreeOnTheVerdicts) {
     CertificateOptions options = SmallGrid(9);
     options.rollout = method;
     const Certificate fold = CertifyModel(MakeRffModel(3.0, "euler", 1, 1.0), options);
-    EXPECT_EQ(fold.verdict, "violated") << ToString(method);
+    EXPECT_EQ(fold.verdict, Verdict::kViolated) << ToString(method);
     EXPECT_EQ(fold.rollout, method);
     EXPECT_LT(fold.fraction_reaching_goal, 1.0) << ToString(method);
     const Certificate small = CertifyModel(MakeRffModel(1e-3, "rk4", 4, 2.0), options);
-    EXPECT_EQ(small.verdict, "certified") << ToString(method) << ": " << small.explanation;
+    EXPECT_EQ(small.verdict, Verdict::kCertified) << ToString(method) << ": " << small.explanation;
     fold_dets.push_back(fold.min_det_J);
   }
   // The determinant check does not depend on the rollout method.

@@ -90,10 +90,10 @@ TEST(FitPipelineTest, TheCertificateIsReportedAndStoredInTheModel) {
   config.iterations = 3;
   const FitOutcome outcome = RunFit(config);
   ASSERT_TRUE(outcome.certificate.has_value());
-  EXPECT_NE(outcome.certificate->verdict, "violated") << outcome.certificate->VerdictLine();
+  EXPECT_NE(outcome.certificate->verdict, Verdict::kViolated) << outcome.certificate->VerdictLine();
   EXPECT_EQ(outcome.certificate->grid_points, 11 * 11);
   ASSERT_TRUE(outcome.model.provenance.contains("certificate"));
-  EXPECT_EQ(outcome.model.provenance["certificate"]["verdict"], outcome.certificate->verdict);
+  EXPECT_EQ(outcome.model.provenance["certificate"]["verdict"], ToString(outcome.certificate->verdict));
   config.certify = false;
   EXPECT_FALSE(RunFit(config).certificate.has_value());
 }

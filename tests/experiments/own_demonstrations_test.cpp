@@ -147,7 +147,7 @@ TEST_F(OwnDemonstrations3dTest, TheModelRecordsTheFileTheUnitsAndTheGoal) {
 TEST_F(OwnDemonstrations3dTest, TheFitReproducesTheDemonstrationsAndIsChecked) {
   ASSERT_TRUE(outcome_->summary.IsSolutionUsable()) << outcome_->summary.BriefReport();
   ASSERT_TRUE(outcome_->certificate.has_value());
-  EXPECT_NE(outcome_->certificate->verdict, "violated") << outcome_->certificate->explanation;
+  EXPECT_NE(outcome_->certificate->verdict, Verdict::kViolated) << outcome_->certificate->explanation;
   EXPECT_EQ(outcome_->certificate->grid_points, 7 * 7 * 7);
   const EvaluationReport fitted = EvaluateModel(outcome_->model, outcome_->demonstrations, 2);
   // The same model with V = 0 (d the identity, f = -A (x - x*)): the fit
