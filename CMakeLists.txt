@@ -8,7 +8,7 @@ option(DIFFEOFLOW_BUILD_PYTHON "Build the Python package (pybind11, numpy)" ON)
 # libFuzzer targets for the file readers (fuzz/, scripts/fuzz.sh); clang only.
 option(DIFFEOFLOW_BUILD_FUZZERS "Build the libFuzzer targets (needs clang)" OFF)
 # Off: results are the same bits on every x86-64 CPU. On: faster kernels
-# whose last bits depend on the CPU (integrators/simd_clones.hpp).
+# whose last bits depend on the CPU (integrators/base/simd_clones.hpp).
 option(DIFFEOFLOW_FMA "Let the SIMD kernels fuse multiply-adds (x86-64-v3/v4 clones)" OFF)
 set(DIFFEOFLOW_TEST_DATA "${CMAKE_SOURCE_DIR}/../shared/lasa" CACHE PATH
     "Folder with the LASA .mat files that the tests read (never committed)")

@@ -1,8 +1,8 @@
 // The demonstration file reader (NumPy .npz) with its preprocessing: any bytes
 // give a demonstration set or an InputError.
 #include "fuzz/fuzz_input.hpp"
-#include "integrators/errors.hpp"
-#include "problems/demonstration_file.hpp"
+#include "integrators/base/errors.hpp"
+#include "problems/data/demonstration_file.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const std::string path = diffeoflow::fuzz::WriteScratchFile(data, size, ".npz");

@@ -1,7 +1,7 @@
 // A fit config file (TOML): any bytes give a config or an InputError.
-#include "experiments/fit_config.hpp"
+#include "experiments/fitting/fit_config.hpp"
 #include "fuzz/fuzz_input.hpp"
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const std::string path = diffeoflow::fuzz::WriteScratchFile(data, size, ".toml");

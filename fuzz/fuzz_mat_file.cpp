@@ -1,7 +1,7 @@
 // The LASA .mat reader: any bytes give demonstrations or an InputError.
 #include "fuzz/fuzz_input.hpp"
-#include "integrators/errors.hpp"
-#include "problems/lasa_dataset.hpp"
+#include "integrators/base/errors.hpp"
+#include "problems/data/lasa_dataset.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const std::string path = diffeoflow::fuzz::WriteScratchFile(data, size, ".mat");

@@ -1,7 +1,7 @@
 // The model file reader: any bytes give a model or an InputError.
 #include "fuzz/fuzz_input.hpp"
-#include "integrators/errors.hpp"
-#include "problems/model.hpp"
+#include "integrators/base/errors.hpp"
+#include "problems/model/model.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const std::string path = diffeoflow::fuzz::WriteScratchFile(data, size, ".json");

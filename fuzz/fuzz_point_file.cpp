@@ -1,6 +1,6 @@
 // A sweep point file: any bytes are a point that the tables can show, or
 // no point (the sweep reruns it); never an exception.
-#include "experiments/sweep.hpp"
+#include "experiments/sweeps/sweep.hpp"
 #include "fuzz/fuzz_input.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {

@@ -1,8 +1,8 @@
 // A study file (TOML): any bytes give a study whose points expand, or an
 // InputError.
-#include "experiments/sweep.hpp"
+#include "experiments/sweeps/sweep.hpp"
 #include "fuzz/fuzz_input.hpp"
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const std::string path = diffeoflow::fuzz::WriteScratchFile(data, size, ".toml");

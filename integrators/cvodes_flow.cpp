@@ -1,6 +1,6 @@
 // First: the SIMD clones and whether they fuse multiply-adds
-// (integrators/simd_clones.hpp).
-#include "integrators/simd_clones.hpp"
+// (integrators/base/simd_clones.hpp).
+#include "integrators/base/simd_clones.hpp"
 #include "integrators/cvodes_flow.hpp"
 
 #include <cvodes/cvodes.h>
@@ -16,8 +16,8 @@
 #include <sstream>
 #include <vector>
 
-#include "integrators/errors.hpp"
-#include "integrators/parallel_for.hpp"
+#include "integrators/base/errors.hpp"
+#include "integrators/base/parallel_for.hpp"
 
 namespace diffeoflow {
 

@@ -73,7 +73,7 @@
 #include <string>
 #include <string_view>
 
-#include "integrators/enum_names.hpp"
+#include "integrators/base/enum_names.hpp"
 #include "integrators/flow.hpp"
 #include "integrators/vector_field.hpp"
 

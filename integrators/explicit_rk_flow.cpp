@@ -8,8 +8,8 @@
 #include <type_traits>
 #include <utility>
 
-#include "integrators/errors.hpp"
-#include "integrators/parallel_for.hpp"
+#include "integrators/base/errors.hpp"
+#include "integrators/base/parallel_for.hpp"
 
 namespace diffeoflow {
 namespace {

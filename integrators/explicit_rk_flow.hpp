@@ -93,7 +93,7 @@
 #include <string_view>
 #include <vector>
 
-#include "integrators/enum_names.hpp"
+#include "integrators/base/enum_names.hpp"
 #include "integrators/flow.hpp"
 #include "integrators/vector_field.hpp"
 

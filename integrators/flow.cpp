@@ -5,7 +5,7 @@
 #include <sstream>
 #include <stdexcept>
 
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 
 namespace diffeoflow {
 

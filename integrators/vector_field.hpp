@@ -110,7 +110,7 @@ class VectorField {
   // Optional capability: a bound on Lip(V) over all of R^d in the Euclidean
   // norm at the current parameters, or empty when the field has none in
   // closed form. The certificate's analytic step condition needs it
-  // (docs/design.md §5.1, the bounds in experiments/certificate.hpp).
+  // (docs/design.md §5.1, the bounds in experiments/analysis/certificate.hpp).
   virtual std::optional<double> LipschitzBound() const { return std::nullopt; }
 };
 

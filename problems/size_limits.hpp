@@ -21,7 +21,7 @@ inline constexpr double kMaxCertificateGridPoints = 4e6;  // resolution^d
 inline constexpr int kMaxIterations = 10'000'000;     // LM iterations, Adam epochs, barrier rounds
 // Every q-th raw LASA sample (lasa_downsample): at q = 16 a 1000-sample demo
 // keeps 63 samples, still enough for the Savitzky-Golay window the
-// preprocessing derives from that count (problems/preprocessing.hpp).
+// preprocessing derives from that count (problems/data/preprocessing.hpp).
 inline constexpr int kMaxLasaDownsample = 16;
 // The flow time T of a model: h = T / K must stay a normal number and
 // h V(x) finite for any field a fit can produce.

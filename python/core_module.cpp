@@ -23,19 +23,19 @@
 #include <thread>
 #include <vector>
 
-#include "experiments/atomic_file.hpp"
-#include "experiments/certificate.hpp"
-#include "experiments/evaluation.hpp"
-#include "experiments/fit_config.hpp"
-#include "experiments/fit_pipeline.hpp"
-#include "experiments/metrics.hpp"
-#include "experiments/provenance.hpp"
-#include "integrators/errors.hpp"
-#include "integrators/parallel_for.hpp"
-#include "problems/demonstration_file.hpp"
-#include "problems/learned_system.hpp"
-#include "problems/model.hpp"
-#include "problems/shape_catalog.hpp"
+#include "experiments/output/atomic_file.hpp"
+#include "experiments/analysis/certificate.hpp"
+#include "experiments/analysis/evaluation.hpp"
+#include "experiments/fitting/fit_config.hpp"
+#include "experiments/fitting/fit_pipeline.hpp"
+#include "experiments/analysis/metrics.hpp"
+#include "experiments/fitting/provenance.hpp"
+#include "integrators/base/errors.hpp"
+#include "integrators/base/parallel_for.hpp"
+#include "problems/data/demonstration_file.hpp"
+#include "problems/model/learned_system.hpp"
+#include "problems/model/model.hpp"
+#include "problems/data/shape_catalog.hpp"
 
 namespace py = pybind11;
 

@@ -6,7 +6,7 @@
 #include <limits>
 #include <numeric>
 
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 
 namespace diffeoflow {
 

@@ -37,7 +37,7 @@
 #include <string>
 #include <vector>
 
-#include "problems/fit_problem.hpp"
+#include "problems/losses/fit_problem.hpp"
 #include "solvers/solver_summary.hpp"
 
 namespace diffeoflow {

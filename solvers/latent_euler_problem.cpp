@@ -3,8 +3,8 @@
 #include <cmath>
 #include <memory>
 
-#include "integrators/errors.hpp"
-#include "integrators/parallel_for.hpp"
+#include "integrators/base/errors.hpp"
+#include "integrators/base/parallel_for.hpp"
 
 namespace diffeoflow {
 

@@ -30,8 +30,8 @@
 #include <string>
 #include <vector>
 
-#include "problems/fit_problem.hpp"
-#include "problems/linear_field.hpp"
+#include "problems/losses/fit_problem.hpp"
+#include "problems/fields/linear_field.hpp"
 
 namespace diffeoflow {
 

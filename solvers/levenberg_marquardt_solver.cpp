@@ -9,7 +9,7 @@
 #include <memory>
 #include <mutex>
 
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 
 namespace diffeoflow {
 

@@ -22,8 +22,8 @@
 #include <string>
 #include <string_view>
 
-#include "integrators/enum_names.hpp"
-#include "problems/fit_problem.hpp"
+#include "integrators/base/enum_names.hpp"
+#include "problems/losses/fit_problem.hpp"
 #include "solvers/solver_summary.hpp"
 
 namespace diffeoflow {

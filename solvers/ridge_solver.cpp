@@ -7,8 +7,8 @@
 #include <cstdio>
 #include <limits>
 
-#include "integrators/errors.hpp"
-#include "integrators/parallel_for.hpp"
+#include "integrators/base/errors.hpp"
+#include "integrators/base/parallel_for.hpp"
 
 namespace diffeoflow {
 

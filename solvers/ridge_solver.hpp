@@ -45,8 +45,8 @@
 #include <Eigen/Core>
 #include <string>
 
-#include "problems/fit_problem.hpp"
-#include "problems/linear_field.hpp"
+#include "problems/losses/fit_problem.hpp"
+#include "problems/fields/linear_field.hpp"
 #include "solvers/latent_euler_problem.hpp"
 #include "solvers/solver_summary.hpp"
 

@@ -1,6 +1,6 @@
 #include "solvers/solver.hpp"
 
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 #include "solvers/latent_euler_problem.hpp"
 
 namespace diffeoflow {

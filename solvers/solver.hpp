@@ -14,8 +14,8 @@
 #include <string>
 #include <string_view>
 
-#include "integrators/enum_names.hpp"
-#include "problems/fit_problem.hpp"
+#include "integrators/base/enum_names.hpp"
+#include "problems/losses/fit_problem.hpp"
 #include "solvers/adam_solver.hpp"
 #include "solvers/levenberg_marquardt_solver.hpp"
 #include "solvers/ridge_solver.hpp"

@@ -4,7 +4,7 @@
 #include <cstdio>
 #include <nlohmann/json.hpp>
 
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 
 namespace diffeoflow {
 

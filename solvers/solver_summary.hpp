@@ -18,7 +18,7 @@
 #include <string_view>
 #include <vector>
 
-#include "integrators/enum_names.hpp"
+#include "integrators/base/enum_names.hpp"
 
 namespace diffeoflow {
 

@@ -1,4 +1,4 @@
-// The grid check of the stability certificate (experiments/certificate.hpp,
+// The grid check of the stability certificate (experiments/analysis/certificate.hpp,
 // section 3) with the two rollout methods, on the seed's field size: RFF
 // m = 900, l = 60 (seed 7), W ~ N(0, 0.03^2) (mt19937 seed 3), RK4 K = 4,
 // T = 2, A = I, goal (0.1, -0.1), 2 threads, the default options otherwise
@@ -15,8 +15,8 @@
 #include <Eigen/Core>
 #include <random>
 
-#include "experiments/certificate.hpp"
-#include "problems/rff_field.hpp"
+#include "experiments/analysis/certificate.hpp"
+#include "problems/fields/rff_field.hpp"
 
 namespace diffeoflow {
 namespace {

@@ -32,7 +32,7 @@
 #include <random>
 
 #include "integrators/cvodes_flow.hpp"
-#include "problems/rff_field.hpp"
+#include "problems/fields/rff_field.hpp"
 
 namespace diffeoflow {
 namespace {

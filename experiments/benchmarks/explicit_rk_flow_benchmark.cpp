@@ -15,9 +15,9 @@
 
 #include "experiments/benchmarks/seed_flow.hpp"
 #include "integrators/explicit_rk_flow.hpp"
-#include "problems/rff_field.hpp"
-#if __has_include("problems/mlp_field.hpp")
-#include "problems/mlp_field.hpp"
+#include "problems/fields/rff_field.hpp"
+#if __has_include("problems/fields/mlp_field.hpp")
+#include "problems/fields/mlp_field.hpp"
 #define DIFFEOFLOW_HAVE_MLP_FIELD 1
 #else
 #include "tests/support/tanh_test_field.hpp"
@@ -163,7 +163,7 @@ void BM_Rk4Flow_AdjointMlp(benchmark::State& state) {
   MlpField field({2, 50, 50, 2}, 7);
   state.SetLabel("MlpField [2,50,50,2]");
 #else
-  // Stand-in until problems/mlp_field.hpp exists: tanh layer with P ~ 2800.
+  // Stand-in until problems/fields/mlp_field.hpp exists: tanh layer with P ~ 2800.
   testing::TanhTestField field(2, 560, 7, 0.1);
   state.SetLabel("stand-in TanhTestField m=560 (no MlpField yet)");
 #endif

@@ -9,10 +9,10 @@
 #include <random>
 #include <vector>
 
-#include "problems/fast_sincos.hpp"
-#include "problems/igk_field.hpp"
-#include "problems/mlp_field.hpp"
-#include "problems/rff_field.hpp"
+#include "problems/fields/fast_sincos.hpp"
+#include "problems/fields/igk_field.hpp"
+#include "problems/fields/mlp_field.hpp"
+#include "problems/fields/rff_field.hpp"
 
 namespace diffeoflow {
 namespace {

@@ -36,12 +36,12 @@
 
 #include "experiments/benchmarks/seed_flow.hpp"
 #include "integrators/explicit_rk_flow.hpp"
-#include "problems/demonstration_fit_problem.hpp"
-#include "problems/igk_field.hpp"
-#include "problems/mlp_field.hpp"
-#include "problems/natural_gradient_system.hpp"
-#include "problems/rff_field.hpp"
-#include "problems/shape_catalog.hpp"
+#include "problems/losses/demonstration_fit_problem.hpp"
+#include "problems/fields/igk_field.hpp"
+#include "problems/fields/mlp_field.hpp"
+#include "problems/model/natural_gradient_system.hpp"
+#include "problems/fields/rff_field.hpp"
+#include "problems/data/shape_catalog.hpp"
 
 namespace diffeoflow {
 namespace {

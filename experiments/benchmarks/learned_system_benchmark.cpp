@@ -4,8 +4,8 @@
 
 #include <random>
 
-#include "problems/learned_system.hpp"
-#include "problems/rff_field.hpp"
+#include "problems/model/learned_system.hpp"
+#include "problems/fields/rff_field.hpp"
 
 namespace diffeoflow {
 namespace {

@@ -8,7 +8,7 @@
 
 #include <random>
 
-#include "problems/rff_field.hpp"
+#include "problems/fields/rff_field.hpp"
 #include "solvers/adam_solver.hpp"
 #include "solvers/latent_euler_problem.hpp"
 #include "solvers/levenberg_marquardt_solver.hpp"

@@ -8,9 +8,9 @@
 #include <Eigen/Core>
 #include <memory>
 
-#include "experiments/fit_config.hpp"
-#include "experiments/fit_pipeline.hpp"
-#include "integrators/errors.hpp"
+#include "experiments/fitting/fit_config.hpp"
+#include "experiments/fitting/fit_pipeline.hpp"
+#include "integrators/base/errors.hpp"
 #include "tests/support/folding_case.hpp"
 #include "tests/support/small_synthetic_config.hpp"
 

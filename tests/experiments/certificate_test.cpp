@@ -1,4 +1,4 @@
-#include "experiments/certificate.hpp"
+#include "experiments/analysis/certificate.hpp"
 
 #include <gtest/gtest.h>
 #include <sys/wait.h>
@@ -12,12 +12,12 @@
 #include <sstream>
 #include <vector>
 
-#include "experiments/evaluation.hpp"
-#include "integrators/errors.hpp"
-#include "problems/igk_field.hpp"
-#include "problems/learned_system.hpp"
-#include "problems/mlp_field.hpp"
-#include "problems/rff_field.hpp"
+#include "experiments/analysis/evaluation.hpp"
+#include "integrators/base/errors.hpp"
+#include "problems/fields/igk_field.hpp"
+#include "problems/model/learned_system.hpp"
+#include "problems/fields/mlp_field.hpp"
+#include "problems/fields/rff_field.hpp"
 #include "tests/support/tanh_test_field.hpp"
 #include "tests/support/cli.hpp"
 

@@ -1,7 +1,7 @@
 // `diffeoflow data`: listing, CSV output (round trip to full precision),
 // atomic writes, and one-line errors for every kind of bad input, checked
 // both through the library and by running the CLI binary.
-#include "experiments/data_command.hpp"
+#include "experiments/commands/data_command.hpp"
 
 #include <gtest/gtest.h>
 #include <sys/wait.h>
@@ -11,9 +11,9 @@
 #include <fstream>
 #include <sstream>
 
-#include "experiments/atomic_file.hpp"
-#include "integrators/errors.hpp"
-#include "problems/shape_catalog.hpp"
+#include "experiments/output/atomic_file.hpp"
+#include "integrators/base/errors.hpp"
+#include "problems/data/shape_catalog.hpp"
 #include "tests/support/lasa_mat_writer.hpp"
 #include "tests/support/cli.hpp"
 

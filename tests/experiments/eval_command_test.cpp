@@ -14,8 +14,8 @@
 
 #include <nlohmann/json.hpp>
 
-#include "problems/model.hpp"
-#include "problems/shape_catalog.hpp"
+#include "problems/model/model.hpp"
+#include "problems/data/shape_catalog.hpp"
 #include "tests/support/cli.hpp"
 #include "tests/support/lasa_mat_writer.hpp"
 #include "tests/support/random_rff_model.hpp"

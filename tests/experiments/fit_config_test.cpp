@@ -13,8 +13,8 @@
 #include <string>
 #include <vector>
 
-#include "experiments/fit_config.hpp"
-#include "integrators/errors.hpp"
+#include "experiments/fitting/fit_config.hpp"
+#include "integrators/base/errors.hpp"
 #include "tests/support/cli.hpp"
 #include "tests/support/error_of.hpp"
 

@@ -2,7 +2,7 @@
 // demos are exact trajectories of the true system), and the fit -> model
 // file -> eval round trip through the command line. The keys' own tests are
 // in fit_config_test.cpp.
-#include "experiments/fit_pipeline.hpp"
+#include "experiments/fitting/fit_pipeline.hpp"
 
 #include <gtest/gtest.h>
 
@@ -14,9 +14,9 @@
 #include <vector>
 #include <sys/wait.h>
 
-#include "experiments/evaluation.hpp"
-#include "problems/demonstration_fit_problem.hpp"
-#include "integrators/errors.hpp"
+#include "experiments/analysis/evaluation.hpp"
+#include "problems/losses/demonstration_fit_problem.hpp"
+#include "integrators/base/errors.hpp"
 #include "tests/support/small_synthetic_config.hpp"
 
 namespace diffeoflow {

@@ -15,8 +15,8 @@
 
 #include <nlohmann/json.hpp>
 
-#include "problems/model.hpp"
-#include "problems/synthetic_problem.hpp"
+#include "problems/model/model.hpp"
+#include "problems/data/synthetic_problem.hpp"
 #include "tests/support/random_rff_model.hpp"
 #include "tests/support/sweep_fixtures.hpp"
 

@@ -1,6 +1,6 @@
-// Tests of the evaluation metrics (experiments/metrics.hpp). Expected values
+// Tests of the evaluation metrics (experiments/analysis/metrics.hpp). Expected values
 // are derived by hand in the comments or by an independent brute force.
-#include "experiments/metrics.hpp"
+#include "experiments/analysis/metrics.hpp"
 
 #include <gtest/gtest.h>
 

@@ -12,13 +12,13 @@
 #include <fstream>
 #include <sstream>
 
-#include "experiments/certificate.hpp"
-#include "experiments/evaluation.hpp"
-#include "experiments/fit_pipeline.hpp"
-#include "experiments/provenance.hpp"
-#include "experiments/sweep.hpp"
-#include "integrators/errors.hpp"
-#include "problems/learned_system.hpp"
+#include "experiments/analysis/certificate.hpp"
+#include "experiments/analysis/evaluation.hpp"
+#include "experiments/fitting/fit_pipeline.hpp"
+#include "experiments/fitting/provenance.hpp"
+#include "experiments/sweeps/sweep.hpp"
+#include "integrators/base/errors.hpp"
+#include "problems/model/learned_system.hpp"
 #include "tests/support/cli.hpp"
 
 namespace diffeoflow {

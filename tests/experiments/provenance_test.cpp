@@ -1,4 +1,4 @@
-#include "experiments/provenance.hpp"
+#include "experiments/fitting/provenance.hpp"
 
 #include <gtest/gtest.h>
 #include <unistd.h>
@@ -11,7 +11,7 @@
 #include <sstream>
 #include <thread>
 
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 
 namespace diffeoflow {
 namespace {

@@ -2,7 +2,7 @@
 // killed runs, shards merged against one run, reproducibility, tables and
 // the verdict filter. Every sweep here runs closed-form ridge fits on the
 // embedded synthetic shape (well under a second per point).
-#include "experiments/sweep.hpp"
+#include "experiments/sweeps/sweep.hpp"
 
 #include <gtest/gtest.h>
 #include <signal.h>
@@ -17,9 +17,9 @@
 #include <set>
 #include <thread>
 
-#include "experiments/provenance.hpp"
-#include "integrators/errors.hpp"
-#include "problems/model.hpp"
+#include "experiments/fitting/provenance.hpp"
+#include "integrators/base/errors.hpp"
+#include "problems/model/model.hpp"
 #include "tests/support/sweep_fixtures.hpp"
 
 namespace diffeoflow {

@@ -13,7 +13,7 @@
 #include <string>
 #include <unsupported/Eigen/MatrixFunctions>
 
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 #include "tests/support/finite_difference.hpp"
 #include "tests/support/tanh_test_field.hpp"
 

@@ -1,5 +1,5 @@
 // EnumNames: the one table an enum's names come from.
-#include "integrators/enum_names.hpp"
+#include "integrators/base/enum_names.hpp"
 
 #include <array>
 #include <gtest/gtest.h>
@@ -8,7 +8,7 @@
 #include <utility>
 #include <vector>
 
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 
 namespace diffeoflow {
 

@@ -9,7 +9,7 @@
 #include <random>
 #include <tuple>
 
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 #include "tests/support/finite_difference.hpp"
 #include "tests/support/tanh_test_field.hpp"
 

@@ -9,8 +9,8 @@
 #include <vector>
 
 #include "integrators/explicit_rk_flow.hpp"
-#include "problems/demonstration_fit_problem.hpp"
-#include "problems/mlp_field.hpp"
+#include "problems/losses/demonstration_fit_problem.hpp"
+#include "problems/fields/mlp_field.hpp"
 #include "tests/problems/field_checks.hpp"
 
 namespace diffeoflow {

@@ -1,4 +1,4 @@
-#include "problems/block_gemm.hpp"
+#include "problems/fields/block_gemm.hpp"
 
 #include <gtest/gtest.h>
 

@@ -1,6 +1,6 @@
-// The one reader of untrusted input (problems/checked_input.hpp): range
+// The one reader of untrusted input (problems/data/checked_input.hpp): range
 // checks that never wrap, regular files only, size and depth caps.
-#include "problems/checked_input.hpp"
+#include "problems/data/checked_input.hpp"
 
 #include <gtest/gtest.h>
 #include <sys/stat.h>
@@ -12,7 +12,7 @@
 #include <limits>
 #include <string>
 
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 #include "tests/support/error_of.hpp"
 
 namespace diffeoflow {

@@ -1,11 +1,11 @@
-#include "problems/collocation.hpp"
+#include "problems/losses/collocation.hpp"
 
 #include <gtest/gtest.h>
 
 #include <Eigen/LU>
 #include <cmath>
 
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 #include "tests/support/finite_difference.hpp"
 
 namespace diffeoflow {

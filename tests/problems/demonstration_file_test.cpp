@@ -1,6 +1,6 @@
 // Own demonstration files: the CSV and .npz readers, the preprocessing, and
 // every bad input the header lists.
-#include "problems/demonstration_file.hpp"
+#include "problems/data/demonstration_file.hpp"
 
 #include <gtest/gtest.h>
 #include <sys/stat.h>
@@ -13,8 +13,8 @@
 #include <random>
 #include <sstream>
 
-#include "integrators/errors.hpp"
-#include "problems/npz_reader.hpp"
+#include "integrators/base/errors.hpp"
+#include "problems/data/npz_reader.hpp"
 #include "tests/support/lasa_mat_writer.hpp"
 #include "tests/support/npz_writer.hpp"
 #include "tests/support/error_of.hpp"

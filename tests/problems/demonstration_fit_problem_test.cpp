@@ -1,4 +1,4 @@
-#include "problems/demonstration_fit_problem.hpp"
+#include "problems/losses/demonstration_fit_problem.hpp"
 
 #include <gtest/gtest.h>
 
@@ -8,10 +8,10 @@
 #include <vector>
 
 #include "integrators/cvodes_flow.hpp"
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 #include "integrators/explicit_rk_flow.hpp"
-#include "problems/mlp_field.hpp"
-#include "problems/rff_field.hpp"
+#include "problems/fields/mlp_field.hpp"
+#include "problems/fields/rff_field.hpp"
 #include "tests/support/finite_difference.hpp"
 #include "tests/support/tanh_test_field.hpp"
 

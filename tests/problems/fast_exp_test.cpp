@@ -1,7 +1,7 @@
 // FastExp against glibc's std::exp (correctly rounded in practice, < 1 ulp)
 // on random arguments over the whole range, exact special values, and the
 // scalar/array agreement.
-#include "problems/fast_exp.hpp"
+#include "problems/fields/fast_exp.hpp"
 
 #include <gtest/gtest.h>
 

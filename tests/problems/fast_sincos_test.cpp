@@ -1,6 +1,6 @@
 // FastSinCos against glibc's std::sin / std::cos (correctly rounded in
 // practice, < 1 ulp) on random arguments over the documented range.
-#include "problems/fast_sincos.hpp"
+#include "problems/fields/fast_sincos.hpp"
 
 #include <gtest/gtest.h>
 

@@ -5,7 +5,7 @@
 // unrolled kernels) and any m, including m < 4 and m not a multiple of 4;
 // with FMA only to rounding. d > 3 takes the plain loop (one sum in order),
 // checked the same way.
-#include "problems/feature_contraction.hpp"
+#include "problems/fields/feature_contraction.hpp"
 
 #include <gtest/gtest.h>
 

@@ -1,4 +1,4 @@
-#include "problems/igk_field.hpp"
+#include "problems/fields/igk_field.hpp"
 
 #include <gtest/gtest.h>
 
@@ -6,7 +6,7 @@
 #include <cmath>
 #include <set>
 
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 #include "tests/problems/field_checks.hpp"
 
 namespace diffeoflow {

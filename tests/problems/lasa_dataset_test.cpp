@@ -5,7 +5,7 @@
 // loader (its own MAT v5 parser, exact rational Savitzky-Golay weights with
 // scipy's interp edges); the two agree on every length and dt, and on every
 // position to 2e-15 (velocities 1.4e-13) for all 30 shapes.
-#include "problems/lasa_dataset.hpp"
+#include "problems/data/lasa_dataset.hpp"
 
 #include <gtest/gtest.h>
 #include <stdlib.h>
@@ -19,9 +19,9 @@
 #include <utility>
 #include <map>
 
-#include "integrators/errors.hpp"
-#include "problems/preprocessing.hpp"
-#include "problems/shape_catalog.hpp"
+#include "integrators/base/errors.hpp"
+#include "problems/data/preprocessing.hpp"
+#include "problems/data/shape_catalog.hpp"
 #include "problems/size_limits.hpp"
 #include "tests/support/lasa_mat_writer.hpp"
 

@@ -1,14 +1,14 @@
 // LearnedSystem, the controller's query: f(x) = -J(x)^-1 A (d(x) - z*), in
 // the model's coordinates and in data units, and the map it queries.
-#include "problems/learned_system.hpp"
+#include "problems/model/learned_system.hpp"
 
 #include <gtest/gtest.h>
 
 #include <Eigen/Core>
 #include <string>
 
-#include "integrators/errors.hpp"
-#include "problems/natural_gradient_system.hpp"
+#include "integrators/base/errors.hpp"
+#include "problems/model/natural_gradient_system.hpp"
 #include "tests/support/finite_difference.hpp"
 #include "tests/support/test_model.hpp"
 

@@ -8,7 +8,7 @@
 #include <memory>
 #include <stdexcept>
 
-#include "problems/linear_field.hpp"
+#include "problems/fields/linear_field.hpp"
 #include "tests/problems/field_checks.hpp"
 
 namespace diffeoflow {

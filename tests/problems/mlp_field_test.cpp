@@ -1,10 +1,10 @@
-#include "problems/mlp_field.hpp"
+#include "problems/fields/mlp_field.hpp"
 
 #include <gtest/gtest.h>
 
 #include <cmath>
 
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 #include "integrators/explicit_rk_flow.hpp"
 #include "tests/problems/field_checks.hpp"
 

@@ -1,4 +1,4 @@
-#include "problems/model.hpp"
+#include "problems/model/model.hpp"
 
 #include <gtest/gtest.h>
 
@@ -6,8 +6,8 @@
 #include <fstream>
 #include <random>
 
-#include "integrators/errors.hpp"
-#include "problems/learned_system.hpp"
+#include "integrators/base/errors.hpp"
+#include "problems/model/learned_system.hpp"
 #include "tests/support/test_model.hpp"
 
 namespace diffeoflow {

@@ -1,4 +1,4 @@
-#include "problems/natural_gradient_system.hpp"
+#include "problems/model/natural_gradient_system.hpp"
 
 #include <gtest/gtest.h>
 

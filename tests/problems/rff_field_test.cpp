@@ -1,10 +1,10 @@
-#include "problems/rff_field.hpp"
+#include "problems/fields/rff_field.hpp"
 
 #include <gtest/gtest.h>
 
 #include <cmath>
 
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 #include "tests/problems/field_checks.hpp"
 
 namespace diffeoflow {

@@ -1,13 +1,13 @@
 // Savitzky-Golay filter: exactness on polynomials (edges included), the
 // classic tabulated coefficients, and scipy's mode='interp' edge rule.
-#include "problems/savitzky_golay.hpp"
+#include "problems/data/savitzky_golay.hpp"
 
 #include <gtest/gtest.h>
 
 #include <cmath>
 
-#include "integrators/errors.hpp"
-#include "problems/preprocessing.hpp"
+#include "integrators/base/errors.hpp"
+#include "problems/data/preprocessing.hpp"
 
 namespace diffeoflow {
 namespace {

@@ -1,12 +1,12 @@
 // The synthetic problem's ground truth: warp, inverse, Jacobian, velocity
 // field, rollout, and the demonstrations built from them.
-#include "problems/synthetic_problem.hpp"
+#include "problems/data/synthetic_problem.hpp"
 
 #include <gtest/gtest.h>
 
 #include <Eigen/LU>
 
-#include "problems/shape_catalog.hpp"
+#include "problems/data/shape_catalog.hpp"
 #include "tests/support/finite_difference.hpp"
 
 namespace diffeoflow {

@@ -9,7 +9,7 @@
 #include <map>
 #include <numeric>
 
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 #include "tests/solvers/solver_test_problems.hpp"
 
 namespace diffeoflow::testing {

@@ -5,7 +5,7 @@
 
 #include <Eigen/Core>
 
-#include "problems/demonstration_fit_problem.hpp"
+#include "problems/losses/demonstration_fit_problem.hpp"
 #include "solvers/solver.hpp"
 #include "tests/support/folding_case.hpp"
 

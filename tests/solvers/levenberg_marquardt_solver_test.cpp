@@ -7,7 +7,7 @@
 
 #include <new>
 
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 #include "solvers/ridge_solver.hpp"
 #include "tests/solvers/solver_test_problems.hpp"
 

@@ -7,7 +7,7 @@
 
 #include <Eigen/Eigenvalues>
 
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 #include "solvers/latent_euler_problem.hpp"
 #include "solvers/levenberg_marquardt_solver.hpp"
 #include "tests/solvers/solver_test_problems.hpp"

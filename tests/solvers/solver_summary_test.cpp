@@ -9,7 +9,7 @@
 #include <string>
 #include <nlohmann/json.hpp>
 
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 #include "solvers/solver_summary.hpp"
 
 namespace diffeoflow {

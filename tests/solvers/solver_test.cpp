@@ -8,7 +8,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 #include "solvers/latent_euler_problem.hpp"
 #include "tests/solvers/solver_test_problems.hpp"
 

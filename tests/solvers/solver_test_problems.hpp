@@ -22,8 +22,8 @@
 #include <random>
 #include <string>
 
-#include "problems/fit_problem.hpp"
-#include "problems/linear_field.hpp"
+#include "problems/losses/fit_problem.hpp"
+#include "problems/fields/linear_field.hpp"
 
 namespace diffeoflow::testing {
 

@@ -3,7 +3,7 @@
 #include <functional>
 #include <string>
 
-#include "integrators/errors.hpp"
+#include "integrators/base/errors.hpp"
 
 namespace diffeoflow::testing {
 

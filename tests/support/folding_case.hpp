@@ -6,10 +6,10 @@
 #include <cmath>
 
 #include "integrators/explicit_rk_flow.hpp"
-#include "problems/collocation.hpp"
-#include "problems/demonstrations.hpp"
-#include "problems/igk_field.hpp"
-#include "problems/natural_gradient_system.hpp"
+#include "problems/losses/collocation.hpp"
+#include "problems/data/demonstrations.hpp"
+#include "problems/fields/igk_field.hpp"
+#include "problems/model/natural_gradient_system.hpp"
 
 namespace diffeoflow::testing {
 

@@ -8,9 +8,9 @@
 #include <random>
 #include <string>
 
-#include "problems/demonstrations.hpp"
-#include "problems/model.hpp"
-#include "problems/rff_field.hpp"
+#include "problems/data/demonstrations.hpp"
+#include "problems/model/model.hpp"
+#include "problems/fields/rff_field.hpp"
 
 namespace diffeoflow::testing {
 

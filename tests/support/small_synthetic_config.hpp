@@ -1,7 +1,7 @@
 #pragma once
 // A fit config small enough for a unit test: the embedded synthetic shape,
 // m = 100 RFF features, l = 10, 10 LM iterations, an 11 x 11 certificate.
-#include "experiments/fit_config.hpp"
+#include "experiments/fitting/fit_config.hpp"
 
 namespace diffeoflow::testing {
 

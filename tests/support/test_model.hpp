@@ -9,10 +9,10 @@
 #include <string>
 #include <vector>
 
-#include "problems/igk_field.hpp"
-#include "problems/mlp_field.hpp"
-#include "problems/model.hpp"
-#include "problems/rff_field.hpp"
+#include "problems/fields/igk_field.hpp"
+#include "problems/fields/mlp_field.hpp"
+#include "problems/model/model.hpp"
+#include "problems/fields/rff_field.hpp"
 
 namespace diffeoflow::testing {
 
