@@ -224,7 +224,9 @@ const std::map<std::string, KeyHandler>& Handlers() {
        IntKey(DIFFEOFLOW_MEMBER(features), 1, kMaxFeatures,
               "number of features m (igk: rounded to a full grid; unset: 300 for rff, 900 for igk)",
               [](const C& c) { return c.Features(); })},
-      {"width", RealKey(DIFFEOFLOW_MEMBER(width), 0.0, true, "kernel width l")},
+      {"width", RealKey(DIFFEOFLOW_MEMBER(width), 0.0, true,
+                        "kernel width l (unset: 120 for rff + lm + velocity, else 60)",
+                        std::numeric_limits<double>::max(), [](const C& c) { return c.Width(); })},
       {"rff_frequencies",
        EnumKey(DIFFEOFLOW_MEMBER(rff_frequencies),
                "kernel-exp-minus-l (alpha ~ N(0, 2 l I)) | seed-document (N(0, l I))")},
@@ -253,7 +255,9 @@ const std::map<std::string, KeyHandler>& Handlers() {
                std::numeric_limits<double>::max(), [](const C& c) { return c.TrajectoryWeight(); })},
       {"goal_weight",
        RealKey(DIFFEOFLOW_MEMBER(goal_weight), 0.0, false,
-               "extra weight of each demo's last sample in the trajectory loss (its rollout's end)")},
+               "extra weight of each demo's last sample in the trajectory loss (its rollout's end; "
+               "unset: 50 for rff + lm + velocity with the trajectory loss added, else 0)",
+               std::numeric_limits<double>::max(), [](const C& c) { return c.GoalWeight(); })},
       {"tikhonov",
        RealKey(DIFFEOFLOW_MEMBER(tikhonov), 0.0, false,
                "Tikhonov regularisation weight on |theta|^2 / 2 (unset: 1 for igk, else 1e-2)",
@@ -416,8 +420,14 @@ bool CombinedByDefault(const FitConfig& config) {
 
 int FitConfig::Features() const { return features.value_or(field == FieldType::kRff ? 300 : 900); }
 
+double FitConfig::Width() const { return width.value_or(CombinedByDefault(*this) ? 120.0 : 60.0); }
+
 double FitConfig::TrajectoryWeight() const {
   return trajectory_weight.value_or(CombinedByDefault(*this) ? 1.0 : 0.0);
+}
+
+double FitConfig::GoalWeight() const {
+  return goal_weight.value_or(CombinedByDefault(*this) && TrajectoryWeight() > 0.0 ? 50.0 : 0.0);
 }
 
 bool FitConfig::LearnA() const { return learn_a.value_or(TrajectoryWeight() > 0.0); }
@@ -479,7 +489,7 @@ void FitConfig::Validate() const {
     throw InputError("trajectory_weight adds the trajectory loss to the velocity or latent loss; "
                      "with loss = trajectory leave it at 0");
   }
-  if (goal_weight > 0.0 && loss != Loss::kTrajectory && !(TrajectoryWeight() > 0.0)) {
+  if (GoalWeight() > 0.0 && loss != Loss::kTrajectory && !(TrajectoryWeight() > 0.0)) {
     throw InputError("goal_weight weights the trajectory loss's last samples: it needs loss = "
                      "trajectory or trajectory_weight > 0");
   }

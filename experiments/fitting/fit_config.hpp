@@ -76,7 +76,7 @@ struct FitConfig {
   // rff, igk (igk: rounded to a full grid); unset, the field's default
   // (Features()).
   std::optional<int> features;
-  double width = 60.0;                  // kernel width l
+  std::optional<double> width;          // kernel width l; unset, Width()
   // kernel-exp-minus-l: alpha ~ N(0, 2 l I); seed-document: N(0, l I)
   RffConvention rff_frequencies = RffConvention::kKernelExpMinusL;
   double igk_margin = 0.1;              // grid margin, fraction of the data box
@@ -101,8 +101,8 @@ struct FitConfig {
   // TrajectoryWeight().
   std::optional<double> trajectory_weight;
   // Extra weight of each demonstration's last sample in R3 (needs R3: loss
-  // trajectory or trajectory_weight > 0).
-  double goal_weight = 0.0;
+  // trajectory or trajectory_weight > 0); unset, GoalWeight().
+  std::optional<double> goal_weight;
   // Weight of |theta|^2 / 2; unset, the field's default (Tikhonov()).
   std::optional<double> tikhonov;
   // Off-data regularisation on the enlarged box (problems/losses/collocation.hpp):
@@ -180,13 +180,17 @@ struct FitConfig {
   // 1e-2 for RFF and MLP: at 1e-2 IGK maps fold inside the data box
   // (results/invertibility_k8).
   double Tikhonov() const;
-  // The defaults of the plain fit (the study: results/accuracy,
-  // accuracy_combined_m300). For an RFF field fitted by LM with the velocity loss, unless
-  // set: m = 300 features, the trajectory loss added with weight 1, and A
-  // learned; otherwise m = 900, no trajectory term, and A learned only when
-  // a trajectory term is there (the combinations the studies measured).
+  // The defaults of the plain fit (the studies: results/accuracy,
+  // accuracy_combined_m300 and accuracy_default). For an RFF field fitted by
+  // LM with the velocity loss, unless set: m = 300 features, kernel width
+  // l = 120, the trajectory loss added with weight 1 and its last samples
+  // with goal_weight 50, and A learned; otherwise m = 900, l = 60, no
+  // trajectory term, goal_weight 0, and A learned only when a trajectory
+  // term is there (the combinations the studies measured).
   int Features() const;
+  double Width() const;
   double TrajectoryWeight() const;
+  double GoalWeight() const;
   bool LearnA() const;
   // Sets one key from its text value; throws InputError naming the key.
   void SetKey(const std::string& key, const std::string& value);

@@ -118,7 +118,7 @@ SolverSummary SolveFromCurrent(const FitConfig& config, const DemonstrationSet& 
   DemonstrationFitOptions problem_options;
   problem_options.loss = config.loss;
   problem_options.trajectory_weight = config.TrajectoryWeight();
-  problem_options.goal_weight = config.goal_weight;
+  problem_options.goal_weight = config.GoalWeight();
   problem_options.tikhonov = config.Tikhonov();
   problem_options.collocation = config.collocation;
   problem_options.collocation.seed = config.seed;
@@ -328,14 +328,14 @@ std::unique_ptr<VectorField> MakeField(const FitConfig& config, const Demonstrat
   const int d = demos.Dim();
   switch (config.field) {
     case FieldType::kRff:
-      return std::make_unique<RffField>(d, config.Features(), config.width, config.seed,
+      return std::make_unique<RffField>(d, config.Features(), config.Width(), config.seed,
                                         config.rff_frequencies);
     case FieldType::kIgk: {
       const Eigen::MatrixXd x = demos.StackedPositions();
       const int per_dim = std::max(
           1, static_cast<int>(std::lround(std::pow(static_cast<double>(config.Features()), 1.0 / d))));
       return std::make_unique<IgkField>(x.rowwise().minCoeff(), x.rowwise().maxCoeff(), per_dim,
-                                        config.width, config.igk_margin);
+                                        config.Width(), config.igk_margin);
     }
     case FieldType::kMlp: {
       std::vector<int> layers = {d};

@@ -262,6 +262,9 @@ TEST(FitPipelineTest, CombinedLossAddsTheTrajectoryTermToTheVelocityLoss) {
   config.collocation.dv_weight = 0.0;
   // A fixed, so that the three fits share the warm start.
   config.learn_a = false;
+  // No goal weight, which the combined fit has by default and the
+  // trajectory loss alone has not: R3 is then the same in both.
+  config.goal_weight = 0.0;
   config.trajectory_weight = 0.0;
   const double velocity_only = RunFit(config).summary.initial_cost;
   config.trajectory_weight = 2.0;

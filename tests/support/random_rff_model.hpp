@@ -2,7 +2,7 @@
 // A model on a demonstration set whose field is 20 RFF features (width 6,
 // seed 11) with weights drawn uniformly from [-amplitude, amplitude] (seeded):
 // a gentle deformation of the identity for small amplitudes, a fold for
-// large ones (tests/experiments/figures_test.cpp, eval_command_test.cpp).
+// large ones (tests/experiments/figures_command_test.cpp, eval_command_test.cpp).
 #include <Eigen/Core>
 #include <memory>
 #include <random>
