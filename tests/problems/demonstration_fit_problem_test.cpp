@@ -13,42 +13,21 @@
 #include "problems/fields/mlp_field.hpp"
 #include "problems/fields/rff_field.hpp"
 #include "tests/support/finite_difference.hpp"
+#include "tests/support/fit_problem_fixtures.hpp"
 #include "tests/support/tanh_test_field.hpp"
 
 namespace diffeoflow {
 namespace {
 
+using testing::ActiveCollocation;
+using testing::AdjointTestFlow;
+using testing::AdjointTestLatent;
 using testing::CentralDifferenceJacobian;
+using testing::CollocationField;
+using testing::CollocationTestField;
 using testing::DerivativesNear;
+using testing::SmallDemonstrations;
 using testing::TanhTestField;
-
-// Two short demos of xdot = -(x - x*) (forward-difference velocities, zero
-// at the end), enough to exercise every block type.
-DemonstrationSet SmallDemonstrations(int d) {
-  DemonstrationSet set;
-  set.shape = "test";
-  set.source = "test";
-  set.goal = Eigen::VectorXd::Constant(d, 0.02);
-  set.normalisation.min = Eigen::VectorXd::Constant(d, -1.0);
-  set.normalisation.max = Eigen::VectorXd::Constant(d, 1.0);
-  const double dt = 0.25;
-  for (int demo = 0; demo < 2; ++demo) {
-    const int n = 9 + demo;
-    Demonstration demonstration;
-    demonstration.t = Eigen::VectorXd::LinSpaced(n, 0.0, dt * (n - 1));
-    demonstration.x.resize(d, n);
-    const Eigen::VectorXd x0 = Eigen::VectorXd::LinSpaced(d, 0.4 - 0.8 * demo, -0.3 + 0.5 * demo);
-    for (int j = 0; j < n; ++j) {
-      demonstration.x.col(j) = set.goal + std::exp(-demonstration.t[j]) * (x0 - set.goal);
-    }
-    demonstration.x_dot.setZero(d, n);
-    for (int j = 0; j + 1 < n; ++j) {
-      demonstration.x_dot.col(j) = (demonstration.x.col(j + 1) - demonstration.x.col(j)) / dt;
-    }
-    set.demos.push_back(demonstration);
-  }
-  return set;
-}
 
 struct Case {
   Loss loss;
@@ -261,22 +240,6 @@ std::unique_ptr<VectorField> AdjointTestField(bool mlp) {
   return std::make_unique<TanhTestField>(2, 4, 9, 0.4);
 }
 
-LatentDynamics AdjointTestLatent(bool learn_a) {
-  Eigen::MatrixXd L = Eigen::MatrixXd::Identity(2, 2);
-  L(1, 0) = 0.3;
-  L(1, 1) = 0.8;
-  return learn_a ? LatentDynamics(L, 0.1) : LatentDynamics(2);
-}
-
-ExplicitRkFlow AdjointTestFlow(int threads) {
-  ExplicitRkFlow::Options options;
-  options.scheme = RkScheme::kRk4;
-  options.steps = 3;
-  options.horizon = 1.0;
-  options.num_threads = threads;
-  return ExplicitRkFlow(options);
-}
-
 // max |a - b| relative to max |b| (b is never zero here).
 double RelativeError(const Eigen::VectorXd& a, const Eigen::VectorXd& b) {
   return (a - b).lpNorm<Eigen::Infinity>() / b.lpNorm<Eigen::Infinity>();
@@ -366,35 +329,6 @@ INSTANTIATE_TEST_SUITE_P(FieldsAndA, VelocityAdjointTest,
 
 // ---------------------------------------------------------------------------
 // Off-data regularisation: the smoothness and barrier blocks.
-
-enum class CollocationField { kTanh, kMlp, kRff };
-
-std::unique_ptr<VectorField> CollocationTestField(CollocationField kind) {
-  switch (kind) {
-    case CollocationField::kTanh: return std::make_unique<TanhTestField>(2, 3, 9, 0.4);
-    case CollocationField::kMlp: return std::make_unique<MlpField>(std::vector<int>{2, 6, 6, 2}, 3);
-    case CollocationField::kRff: {
-      auto field = std::make_unique<RffField>(2, 12, 2.0, 4);
-      Eigen::VectorXd theta(field->NumParameters());
-      for (int p = 0; p < theta.size(); ++p) theta[p] = 0.1 * std::cos(0.7 + 2.0 * p);
-      field->SetParameters(theta);
-      return field;
-    }
-  }
-  return nullptr;
-}
-
-// 9 collocation points, every barrier active: for these small fields det J
-// stays near 1, well below the floor of 3, so no point sits at the kink.
-CollocationOptions ActiveCollocation() {
-  CollocationOptions collocation;
-  collocation.points_per_dim = 3;
-  collocation.dv_weight = 0.7;
-  collocation.v_weight = 0.2;
-  collocation.barrier_weight = 0.5;
-  collocation.det_floor = 3.0;
-  return collocation;
-}
 
 class CollocationBlockTest : public ::testing::TestWithParam<CollocationField> {};
 
