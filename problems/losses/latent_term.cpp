@@ -1,24 +1,6 @@
 #include "problems/losses/latent_term.hpp"
 
-#include <utility>
-
 namespace diffeoflow {
-
-LatentTerm::LatentTerm(Eigen::MatrixXd x, Eigen::MatrixXd x_dot, Eigen::VectorXd goal,
-                       const Flow& flow, int points_per_block)
-    : x_(std::move(x)),
-      x_dot_(std::move(x_dot)),
-      goal_(std::move(goal)),
-      flow_(flow),
-      blocks_(SplitIntoBlocks(static_cast<int>(x_.cols()), points_per_block)) {}
-
-int LatentTerm::BlockSize(int block) const {
-  return blocks_[block].count * static_cast<int>(x_.rows());
-}
-
-std::string LatentTerm::BlockName(int, int global_block) const {
-  return IndexedBlockName("latent", global_block);
-}
 
 void LatentTerm::EvaluateBlock(int block, const TermInput& input, double* residuals,
                                Eigen::MatrixXd* jacobian) const {

@@ -8,32 +8,23 @@
 //   dR2/dtheta = dJ/dtheta xdot + A (dz - dz*) + dA e
 // No reverse mode: its gradient is J^T r of its block Jacobian.
 #include <Eigen/Core>
-#include <string>
-#include <vector>
+#include <utility>
 
 #include "integrators/flow.hpp"
 #include "problems/losses/residual_term.hpp"
 
 namespace diffeoflow {
 
-class LatentTerm final : public ResidualTerm {
+class LatentTerm final : public DemonstrationPointTerm {
  public:
   // x, x_dot: d x N stacked positions and velocities. flow must outlive the term.
   LatentTerm(Eigen::MatrixXd x, Eigen::MatrixXd x_dot, Eigen::VectorXd goal, const Flow& flow,
-             int points_per_block);
+             int points_per_block)
+      : DemonstrationPointTerm("latent", std::move(x), std::move(x_dot), std::move(goal), flow,
+                               points_per_block) {}
 
-  int NumBlocks() const override { return static_cast<int>(blocks_.size()); }
-  int BlockSize(int block) const override;
-  std::string BlockName(int block, int global_block) const override;
   void EvaluateBlock(int block, const TermInput& input, double* residuals,
                      Eigen::MatrixXd* jacobian) const override;
-
- private:
-  Eigen::MatrixXd x_;      // d x N
-  Eigen::MatrixXd x_dot_;  // d x N
-  Eigen::VectorXd goal_;
-  const Flow& flow_;
-  std::vector<PointRange> blocks_;
 };
 
 }  // namespace diffeoflow

@@ -28,6 +28,7 @@
 #include <string>
 #include <vector>
 
+#include "integrators/flow.hpp"
 #include "integrators/vector_field.hpp"
 #include "problems/model/natural_gradient_system.hpp"
 
@@ -123,6 +124,28 @@ class ThetaGradient {
   // Adds the block's cost to *cost and its gradient to gradient (P entries).
   virtual void AddCostAndGradient(int block, const double* theta, double* cost,
                                   double* gradient) const = 0;
+};
+
+// What the data terms R1 and R2 share: N stacked demonstration points and
+// their velocities, the goal, the flow, and blocks of points_per_block
+// consecutive points ("<name>[k]", d residuals a point).
+class DemonstrationPointTerm : public ResidualTerm {
+ public:
+  int NumBlocks() const override { return static_cast<int>(blocks_.size()); }
+  int BlockSize(int block) const override;
+  std::string BlockName(int block, int global_block) const override;
+
+ protected:
+  // x, x_dot: d x N stacked positions and velocities. flow must outlive the term.
+  DemonstrationPointTerm(std::string name, Eigen::MatrixXd x, Eigen::MatrixXd x_dot,
+                         Eigen::VectorXd goal, const Flow& flow, int points_per_block);
+
+  std::string name_;
+  Eigen::MatrixXd x_;      // d x N
+  Eigen::MatrixXd x_dot_;  // d x N
+  Eigen::VectorXd goal_;
+  const Flow& flow_;
+  std::vector<PointRange> blocks_;
 };
 
 }  // namespace diffeoflow

@@ -7,22 +7,6 @@
 
 namespace diffeoflow {
 
-VelocityTerm::VelocityTerm(Eigen::MatrixXd x, Eigen::MatrixXd x_dot, Eigen::VectorXd goal,
-                           const Flow& flow, int points_per_block)
-    : x_(std::move(x)),
-      x_dot_(std::move(x_dot)),
-      goal_(std::move(goal)),
-      flow_(flow),
-      blocks_(SplitIntoBlocks(static_cast<int>(x_.cols()), points_per_block)) {}
-
-int VelocityTerm::BlockSize(int block) const {
-  return blocks_[block].count * static_cast<int>(x_.rows());
-}
-
-std::string VelocityTerm::BlockName(int, int global_block) const {
-  return IndexedBlockName("velocity", global_block);
-}
-
 Eigen::Ref<const Eigen::MatrixXd> VelocityTerm::Points(int block) const {
   return x_.middleCols(blocks_[block].begin, blocks_[block].count);
 }

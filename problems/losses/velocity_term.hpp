@@ -29,7 +29,7 @@
 // the cotangent still formed point by point between them.
 #include <Eigen/Core>
 #include <memory>
-#include <string>
+#include <utility>
 #include <vector>
 
 #include "integrators/flow.hpp"
@@ -37,15 +37,14 @@
 
 namespace diffeoflow {
 
-class VelocityTerm final : public ResidualTerm, public PointCotangentGradient {
+class VelocityTerm final : public DemonstrationPointTerm, public PointCotangentGradient {
  public:
   // x, x_dot: d x N stacked positions and velocities. flow must outlive the term.
   VelocityTerm(Eigen::MatrixXd x, Eigen::MatrixXd x_dot, Eigen::VectorXd goal, const Flow& flow,
-               int points_per_block);
+               int points_per_block)
+      : DemonstrationPointTerm("velocity", std::move(x), std::move(x_dot), std::move(goal), flow,
+                               points_per_block) {}
 
-  int NumBlocks() const override { return static_cast<int>(blocks_.size()); }
-  int BlockSize(int block) const override;
-  std::string BlockName(int block, int global_block) const override;
   void EvaluateBlock(int block, const TermInput& input, double* residuals,
                      Eigen::MatrixXd* jacobian) const override;
   const PointCotangentGradient* AsPointCotangentGradient() const override { return this; }
@@ -57,12 +56,6 @@ class VelocityTerm final : public ResidualTerm, public PointCotangentGradient {
 
  private:
   class Sweep;
-
-  Eigen::MatrixXd x_;      // d x N
-  Eigen::MatrixXd x_dot_;  // d x N
-  Eigen::VectorXd goal_;
-  const Flow& flow_;
-  std::vector<PointRange> blocks_;
 };
 
 }  // namespace diffeoflow

@@ -298,6 +298,14 @@ TEST(SweepTableTest, ColumnsNewerThanTheReferenceAreDefaultKeysOrMetrics) {
   const auto differences = CompareTables(changed, older);
   ASSERT_EQ(differences.size(), 1u);
   EXPECT_NE(differences[0].find("trajectory_weight"), std::string::npos);
+  // goal_weight likewise: 0 before the key existed, 50 by default now for
+  // this config.
+  ASSERT_EQ(table.rows[0][table.Column("goal_weight")], "50");
+  const Table before_goal = without(table, "goal_weight");
+  EXPECT_EQ(CompareTables(table, before_goal).size(), table.rows.size());
+  Table goal_neutral = table;
+  for (auto& row : goal_neutral.rows) row[goal_neutral.Column("goal_weight")] = "0";
+  EXPECT_TRUE(CompareTables(goal_neutral, before_goal).empty());
   // A metric the reference predates has nothing to compare with; one the
   // reference has and the table lacks is a difference.
   changed = neutral;
