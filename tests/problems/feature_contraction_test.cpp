@@ -38,7 +38,9 @@ void Reference(int d, int m, const std::vector<double>& theta, const std::vector
   }
 }
 
-void ExpectSame(double actual, double expected, int m, const char* what) {
+// m, the number of terms summed, bounds the FMA rounding difference; without
+// FMA the order is the documented one and the bits agree.
+void ExpectSame(double actual, double expected, [[maybe_unused]] int m, const char* what) {
 #if defined(DIFFEOFLOW_FMA)
   EXPECT_NEAR(actual, expected, 1e-14 * m) << what;
 #else
