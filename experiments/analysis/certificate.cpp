@@ -129,8 +129,12 @@ struct PointResult {
 
 // The rollout time of section 3: time_constants / lambda_min(A). A = L L^T
 // + eps I is positive definite, but a model file's eps can make lambda_min
-// tiny; the time is range-checked like a flow time.
-double RolloutTime(const Model& model, const CertificateOptions& options) {
+// tiny; the time is range-checked like a flow time. RK4 rollouts (not
+// continuation) take rollout_time / dt steps each, counted as an int: the
+// count is checked before it is rounded (5e7 / 0.02 wrapped to a negative
+// count).
+double CheckedRolloutTime(const Model& model, const CertificateOptions& options,
+                          bool continuation) {
   const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(model.latent.A(),
                                                               Eigen::EigenvaluesOnly);
   const double lambda_min = eigen.eigenvalues().minCoeff();
@@ -140,20 +144,13 @@ double RolloutTime(const Model& model, const CertificateOptions& options) {
                      FormatNumber(options.time_constants) + " / " + FormatNumber(lambda_min) +
                      " is not a rollout time in (0, " + FormatNumber(kMaxHorizon) + "]");
   }
-  return time;
-}
-
-// RK4 rollouts take rollout_time / dt steps each, counted as an int: the
-// count is checked before it is rounded (5e7 / 0.02 wrapped to a negative
-// count).
-void CheckRk4Steps(double rollout_time, const CertificateOptions& options) {
   constexpr double kMaxRk4Steps = 1e8;
-  if (!(rollout_time / options.dt <= kMaxRk4Steps)) {
-    throw InputError("certificate options: rollout time / dt = " +
-                     FormatNumber(rollout_time / options.dt) +
+  if (!continuation && !(time / options.dt <= kMaxRk4Steps)) {
+    throw InputError("certificate options: rollout time / dt = " + FormatNumber(time / options.dt) +
                      " RK4 steps per rollout, more than the limit of 1e8 (a larger dt or fewer "
                      "time_constants)");
   }
+  return time;
 }
 
 bool UseContinuation(const CertificateOptions& options, Integrator integrator) {
@@ -519,8 +516,7 @@ RolloutResult CertificateRollout(const Model& model, const Eigen::VectorXd& x0,
   RolloutResult result;
   result.x.resize(x0.size());
   const bool continuation = UseContinuation(options, model.flow.integrator);
-  const double rollout_time = RolloutTime(model, options);
-  if (!continuation) CheckRk4Steps(rollout_time, options);
+  const double rollout_time = CheckedRolloutTime(model, options, continuation);
   CheckPoint(options, rollout_time, continuation, model.goal, worker, x0, &point, result.x.data());
   result.status = point.status;
   result.time = point.time;
@@ -545,8 +541,7 @@ Certificate CertifyModel(const Model& model, const Eigen::VectorXd& box_lower,
   c.integrator = model.flow.integrator;
   c.field = model.field->Name();
   const bool continuation = UseContinuation(options, c.integrator);
-  c.rollout_time = RolloutTime(model, options);
-  if (!continuation) CheckRk4Steps(c.rollout_time, options);
+  c.rollout_time = CheckedRolloutTime(model, options, continuation);
   if (std::pow(static_cast<double>(options.resolution), d) > kMaxCertificateGridPoints) {
     throw InputError("certificate options: resolution^d = " + std::to_string(options.resolution) + "^" +
                      std::to_string(d) + " grid points, more than the limit of " +
