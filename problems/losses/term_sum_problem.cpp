@@ -40,10 +40,18 @@ Eigen::VectorXd TermSumProblem::InitialParameters() const {
   return theta;
 }
 
+TermSumProblem::ModelAtTheta TermSumProblem::SetTo(const double* theta) const {
+  const int P_field = field_->NumParameters();
+  ModelAtTheta model{field_->Clone(), latent_};
+  model.field->SetParameters(Eigen::Map<const Eigen::VectorXd>(theta, P_field));
+  model.latent.SetParameters(
+      Eigen::Map<const Eigen::VectorXd>(theta + P_field, model.latent.NumParameters()));
+  return model;
+}
+
 bool TermSumProblem::EvaluateBlock(int block, const double* theta, double* residuals,
                                    double* jacobian_row_major) const {
   const int P = NumParameters();
-  const int P_field = field_->NumParameters();
   const int rows = BlockSize(block);
   Eigen::MatrixXd jacobian;
   Eigen::MatrixXd* wanted = jacobian_row_major ? &jacobian : nullptr;
@@ -53,12 +61,9 @@ bool TermSumProblem::EvaluateBlock(int block, const double* theta, double* resid
     if (!term.NeedsModel()) {
       term.EvaluateBlock(ref.block, TermInput{theta, P, nullptr, nullptr}, residuals, wanted);
     } else {
-      std::unique_ptr<VectorField> field = field_->Clone();
-      field->SetParameters(Eigen::Map<const Eigen::VectorXd>(theta, P_field));
-      LatentDynamics latent = latent_;
-      latent.SetParameters(
-          Eigen::Map<const Eigen::VectorXd>(theta + P_field, latent.NumParameters()));
-      term.EvaluateBlock(ref.block, TermInput{theta, P, field.get(), &latent}, residuals, wanted);
+      const ModelAtTheta model = SetTo(theta);
+      term.EvaluateBlock(ref.block, TermInput{theta, P, model.field.get(), &model.latent},
+                         residuals, wanted);
     }
   } catch (const NumericalError&) {
     // A folded map or a failed integration: the solver rejects this theta.
@@ -123,11 +128,9 @@ bool TermSumProblem::ReverseCostAndGradient(const std::vector<int>& chosen, cons
   }
   if (num_points == 0 && !field_gradient) return std::isfinite(*cost) && grad.allFinite();
 
-  std::unique_ptr<VectorField> field = field_->Clone();
-  field->SetParameters(Eigen::Map<const Eigen::VectorXd>(theta, P_field));
-  LatentDynamics latent = latent_;
-  latent.SetParameters(Eigen::Map<const Eigen::VectorXd>(theta + P_field, latent.NumParameters()));
-  const TermInput input{theta, P, field.get(), &latent};
+  const ModelAtTheta model = SetTo(theta);
+  const VectorField* field = model.field.get();
+  const TermInput input{theta, P, field, &model.latent};
 
   if (field_gradient) {
     Eigen::VectorXd theta_bar = Eigen::VectorXd::Zero(P_field);

@@ -72,6 +72,13 @@ class TermSumProblem : public FitProblem {
     int block;  // the term's own block index
   };
 
+  // The field (a clone) and the latent dynamics set to theta.
+  struct ModelAtTheta {
+    std::unique_ptr<VectorField> field;
+    LatentDynamics latent;
+  };
+  ModelAtTheta SetTo(const double* theta) const;
+
   // The reverse-mode gradient of the header; chosen holds block indices.
   bool ReverseCostAndGradient(const std::vector<int>& chosen, const double* theta, double* cost,
                               double* gradient) const;
