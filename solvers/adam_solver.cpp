@@ -42,9 +42,11 @@ void FisherYatesShuffle(std::mt19937_64& rng, std::vector<int>* order) {
 
 namespace {
 
-std::string Format(const char* format, int epoch, double cost) {
-  char buffer[256];
-  std::snprintf(buffer, sizeof(buffer), format, epoch, cost);
+// Every caller passes a literal format whose conversions match its arguments.
+template <typename... Args>
+std::string Format(const char* format, Args... args) {
+  char buffer[320];
+  std::snprintf(buffer, sizeof(buffer), format, args...);
   return buffer;
 }
 
@@ -82,7 +84,7 @@ SolverSummary SolveAdam(const FitProblem& problem, const AdamOptions& options,
   Eigen::VectorXd m = Eigen::VectorXd::Zero(P);
   Eigen::VectorXd v = Eigen::VectorXd::Zero(P);
   Eigen::VectorXd gradient(P);
-  Eigen::VectorXd last_good = x;
+  Eigen::VectorXd best = x;
   Eigen::VectorXd epoch_start = x;
   double beta1_power = 1.0, beta2_power = 1.0;
 
@@ -96,7 +98,8 @@ SolverSummary SolveAdam(const FitProblem& problem, const AdamOptions& options,
     return summary;
   };
 
-  double last_good_cost = nan;
+  double best_cost = nan;
+  int best_epoch = 0;
   for (int epoch = 0;; ++epoch) {
     // Check the iterate reached after `epoch` epochs.
     double cost = nan;
@@ -117,25 +120,27 @@ SolverSummary SolveAdam(const FitProblem& problem, const AdamOptions& options,
       }
     }
     if (!ok) {
-      x = last_good;
+      x = best;
       return finish(TerminationType::kNumericalFailure,
                     Format("cost or gradient not finite after epoch %d (cost %g); theta reset "
-                           "to the last good iterate",
-                           epoch, cost),
-                    epoch, last_good_cost);
+                           "to the best iterate (epoch %d, cost %g)",
+                           epoch, cost, best_epoch, best_cost),
+                    epoch, best_cost);
     }
     if (cost > options.divergence_factor * summary.initial_cost) {
-      x = last_good;
-      char buffer[320];
-      std::snprintf(buffer, sizeof(buffer),
-                    "diverged after epoch %d: cost %g > %g x initial cost %g; theta reset to "
-                    "the last good iterate (cost %g)",
-                    epoch, cost, options.divergence_factor, summary.initial_cost,
-                    last_good_cost);
-      return finish(TerminationType::kDiverged, buffer, epoch, last_good_cost);
+      x = best;
+      return finish(TerminationType::kDiverged,
+                    Format("diverged after epoch %d: cost %g > %g x initial cost %g; theta "
+                           "reset to the best iterate (epoch %d, cost %g)",
+                           epoch, cost, options.divergence_factor, summary.initial_cost,
+                           best_epoch, best_cost),
+                    epoch, best_cost);
     }
-    last_good = x;
-    last_good_cost = cost;
+    if (!(cost >= best_cost)) {  // also the first check, when best_cost is NaN
+      best = x;
+      best_cost = cost;
+      best_epoch = epoch;
+    }
     const bool converged = full_batch && options.gradient_tolerance > 0 &&
                            gradient.lpNorm<Eigen::Infinity>() <= options.gradient_tolerance;
     if (epoch % options.log_every == 0 || is_last || converged) {
@@ -178,12 +183,12 @@ SolverSummary SolveAdam(const FitProblem& problem, const AdamOptions& options,
       double batch_cost = nan;
       if (!problem.CostAndGradient(batch, x.data(), &batch_cost, gradient.data()) ||
           !std::isfinite(batch_cost) || !gradient.allFinite()) {
-        x = last_good;
+        x = best;
         return finish(TerminationType::kNumericalFailure,
                       Format("minibatch cost or gradient not finite in epoch %d (batch cost %g); "
-                             "theta reset to the last good iterate",
-                             epoch + 1, batch_cost),
-                      epoch, last_good_cost);
+                             "theta reset to the best iterate (epoch %d, cost %g)",
+                             epoch + 1, batch_cost, best_epoch, best_cost),
+                      epoch, best_cost);
       }
       step();
     }

@@ -27,9 +27,13 @@
 // extra Jacobian-free FitProblem::Cost per epoch):
 //   - C not finite, or the problem's evaluation fails -> kNumericalFailure
 //   - C > divergence_factor * C(theta_0)                -> kDiverged
-// In both cases theta is reset to the last iterate that passed the check and
-// the message names the epoch and the cost. A non-finite minibatch
-// cost/gradient inside an epoch is a kNumericalFailure too.
+// In both cases theta is reset to the best iterate checked (the lowest full
+// cost, the earliest on ties) and the message names the epoch and the cost of
+// both. A non-finite minibatch cost/gradient inside an epoch is a
+// kNumericalFailure too. A diverged run whose best iterate improved on
+// theta_0 is usable (SolverSummary::IsSolutionUsable): Adam can climb away
+// from a good iterate before the cost explodes, and the best one is what a
+// checkpointing training loop would keep.
 // Convergence (optional, full batch only): |grad C|_inf <= gradient_tolerance.
 #include <Eigen/Core>
 #include <cstdint>
@@ -60,8 +64,8 @@ struct AdamOptions {
   bool IsValid(std::string* error) const;
 };
 
-// Minimises problem's cost from *theta; *theta holds the result (or the last
-// good iterate on kDiverged / kNumericalFailure). Throws InputError for
+// Minimises problem's cost from *theta; *theta holds the result (or the best
+// iterate on kDiverged / kNumericalFailure). Throws InputError for
 // invalid options or a theta of the wrong size.
 SolverSummary SolveAdam(const FitProblem& problem, const AdamOptions& options,
                         Eigen::VectorXd* theta);

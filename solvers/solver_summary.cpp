@@ -10,7 +10,8 @@ namespace diffeoflow {
 
 bool SolverSummary::IsSolutionUsable() const {
   return termination_type == TerminationType::kConverged ||
-         termination_type == TerminationType::kMaxIterations;
+         termination_type == TerminationType::kMaxIterations ||
+         (termination_type == TerminationType::kDiverged && final_cost < initial_cost);
 }
 
 std::string SolverSummary::BriefReport() const {

@@ -25,7 +25,7 @@ namespace diffeoflow {
 enum class TerminationType {
   kConverged,         // a tolerance was met (or a closed form was solved)
   kMaxIterations,     // the iteration/epoch budget ran out; the result is usable
-  kDiverged,          // the cost grew past the divergence threshold (Adam)
+  kDiverged,          // the cost grew past the divergence threshold (Adam; theta: best iterate)
   kNumericalFailure,  // non-finite cost/gradient, failed factorisation, Ceres FAILURE
   kUserFailure,       // a callback or the problem asked to stop (Ceres USER_FAILURE)
 };
@@ -72,9 +72,9 @@ struct SolverSummary {
   double linear_solver_seconds = std::numeric_limits<double>::quiet_NaN();
   std::vector<SolverIterationLog> log;
 
-  // True unless the solve failed numerically or was stopped by the user; a
-  // diverged Adam run is not usable either (theta is its last good iterate,
-  // but the fit is not trustworthy).
+  // True unless the solve failed numerically or was stopped by the user. A
+  // diverged Adam run is usable only when its best iterate, which theta holds,
+  // has a cost below the initial one.
   bool IsSolutionUsable() const;
   // One line: solver, termination, costs, iterations, times, message.
   std::string BriefReport() const;

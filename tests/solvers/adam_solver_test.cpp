@@ -115,14 +115,58 @@ TEST(AdamTest, HugeLearningRateDiverges) {
   const SolverSummary summary = SolveAdam(problem, options, &theta);
   EXPECT_EQ(summary.termination_type, TerminationType::kDiverged) << summary.BriefReport();
   EXPECT_NE(summary.message.find("diverged after epoch 1"), std::string::npos) << summary.message;
-  EXPECT_FALSE(summary.IsSolutionUsable());
-  EXPECT_EQ(theta, Eigen::VectorXd::Zero(4));  // the last good iterate
+  EXPECT_FALSE(summary.IsSolutionUsable());  // the best iterate is theta_0
+  EXPECT_EQ(theta, Eigen::VectorXd::Zero(4));
   EXPECT_DOUBLE_EQ(summary.final_cost, summary.initial_cost);
+}
+
+// r(x) = x - 3, and 1e6 (x - 3) past x = 3.4: Adam's momentum carries x past
+// the minimum at 3, the cost rises for a few epochs, then x crosses the cliff
+// and the cost explodes. The result must be the best iterate (near 3), not
+// the last one before the explosion (past 3, where the cost had grown again).
+class CliffProblem final : public FitProblem {
+ public:
+  int NumParameters() const override { return 1; }
+  int NumBlocks() const override { return 1; }
+  int BlockSize(int) const override { return 1; }
+  std::string BlockName(int) const override { return "cliff"; }
+  bool EvaluateBlock(int, const double* x, double* r, double* J) const override {
+    const double scale = x[0] > 3.4 ? 1e6 : 1.0;
+    r[0] = scale * (x[0] - 3.0);
+    if (J) J[0] = scale;
+    return true;
+  }
+};
+
+TEST(AdamTest, ADivergedRunReturnsItsBestIterate) {
+  CliffProblem problem;
+  AdamOptions options;
+  options.learning_rate = 0.3;
+  options.epochs = 200;
+  Eigen::VectorXd theta = Eigen::VectorXd::Zero(1);
+  const SolverSummary summary = SolveAdam(problem, options, &theta);
+  ASSERT_EQ(summary.termination_type, TerminationType::kDiverged) << summary.BriefReport();
+  ASSERT_GE(summary.log.size(), 3u);
+  double lowest = summary.log.front().cost;
+  int lowest_epoch = 0;
+  for (const SolverIterationLog& entry : summary.log) {
+    if (entry.cost < lowest) lowest = entry.cost, lowest_epoch = entry.iteration;
+  }
+  // The path climbed after its best epoch, so the best is not the last good.
+  ASSERT_LT(lowest, summary.log.back().cost);
+  EXPECT_EQ(summary.final_cost, lowest);
+  double cost = 0.0;
+  ASSERT_TRUE(problem.Cost(theta.data(), &cost));
+  EXPECT_EQ(cost, lowest);
+  EXPECT_NE(summary.message.find("best iterate (epoch " + std::to_string(lowest_epoch)),
+            std::string::npos)
+      << summary.message;
+  EXPECT_TRUE(summary.IsSolutionUsable());
 }
 
 class AdamNanTest : public ::testing::TestWithParam<std::tuple<bool, int>> {};
 
-TEST_P(AdamNanTest, NanCostStopsWithLastGoodIterate) {
+TEST_P(AdamNanTest, NanCostStopsWithTheBestIterate) {
   // theta_0 walks from 0 towards its target 3 at ~lr = 0.1 per epoch, and
   // the residuals are NaN past theta_0 = 1: the fit must stop around epoch
   // 11 with theta_0 <= 1.
