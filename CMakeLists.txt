@@ -65,13 +65,16 @@ set(DIFFEOFLOW_PRECOMPILED_HEADER_LIST
   <random> <sstream> <stdexcept> <string> <vector>
   <Eigen/Core> <Eigen/Cholesky> <Eigen/Eigenvalues> <Eigen/LU> <nlohmann/json.hpp>)
 # The libraries' settings: position-independent code when the Python
-# extension module links them into a shared object, and their own
-# precompiled header.
+# extension module links them into a shared object, and a precompiled header
+# (their own, or ARGV1's when named, or none for NONE: a one-file target
+# would spend more on the header than it saves).
 function(diffeoflow_library_settings target)
   if(DIFFEOFLOW_BUILD_PYTHON)
     set_target_properties(${target} PROPERTIES POSITION_INDEPENDENT_CODE ON)
   endif()
-  diffeoflow_precompile_headers(${target})
+  if(NOT (ARGC GREATER 1 AND ARGV1 STREQUAL "NONE"))
+    diffeoflow_precompile_headers(${target} ${ARGN})
+  endif()
 endfunction()
 
 # Gives `target` its own precompiled header, or one of `ARGV1` when named
@@ -87,7 +90,9 @@ function(diffeoflow_precompile_headers target)
   endif()
 endfunction()
 
-# Dependencies point one way: experiments -> solvers -> problems -> integrators.
+# Dependencies point one way: experiments -> solvers -> problems -> integrators,
+# where solvers are two libraries: the ridge for linear fields, above the
+# problems, and the generic LM and Adam, which see only the FitProblem interface.
 add_subdirectory(integrators)
 add_subdirectory(problems)
 add_subdirectory(solvers)

@@ -12,7 +12,7 @@ list(REMOVE_ITEM DIFFEOFLOW_EXPERIMENTS_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/comm
 add_library(diffeoflow_experiments STATIC ${DIFFEOFLOW_EXPERIMENTS_SOURCES})
 add_library(diffeoflow::experiments ALIAS diffeoflow_experiments)
 target_link_libraries(diffeoflow_experiments
-  PUBLIC diffeoflow::solvers CLI11::CLI11 nlohmann_json::nlohmann_json tomlplusplus::tomlplusplus)
+  PUBLIC diffeoflow::ridge CLI11::CLI11 nlohmann_json::nlohmann_json tomlplusplus::tomlplusplus)
 # The interpreter that draws the figures (python_plot.hpp says why it is
 # fixed here and not taken from PATH), and the build tree's package folder.
 if(EXISTS /usr/bin/python3)

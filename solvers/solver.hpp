@@ -4,11 +4,11 @@
 //
 //   kLevenbergMarquardt  Ceres LM on any FitProblem (levenberg_marquardt_solver.hpp)
 //   kAdam                Adam with exact gradients (adam_solver.hpp)
-//   kRidge               closed form: the structured R2 ridge when the problem
-//                        is a LatentEulerProblem (its own latent matrix, fixed),
-//                        otherwise one Gauss-Newton step, exact for any linear
-//                        problem (ridge_solver.hpp). Learning A needs a mutable
-//                        problem: call SolveRidge directly.
+//   kRidge               closed form: one Gauss-Newton step, exact for any
+//                        problem linear in theta (linear_least_squares_solver.hpp).
+//                        The structured ridge of a LatentEulerProblem, which
+//                        can also learn A, is SolveRidge (ridge_solver.hpp),
+//                        in the library above the problems.
 #include <array>
 #include <Eigen/Core>
 #include <string>
@@ -18,7 +18,7 @@
 #include "problems/losses/fit_problem.hpp"
 #include "solvers/adam_solver.hpp"
 #include "solvers/levenberg_marquardt_solver.hpp"
-#include "solvers/ridge_solver.hpp"
+#include "solvers/linear_least_squares_solver.hpp"
 #include "solvers/solver_summary.hpp"
 
 namespace diffeoflow {
@@ -35,7 +35,6 @@ struct EnumNames<SolverType> {
 
 struct SolverOptions {
   SolverType type = SolverType::kLevenbergMarquardt;
-  RidgeOptions ridge;
   LevenbergMarquardtOptions levenberg_marquardt;
   AdamOptions adam;
 
@@ -44,7 +43,7 @@ struct SolverOptions {
 };
 
 // Runs the chosen solver from *theta; *theta holds the result. Throws
-// InputError for invalid options (or ridge.learn_latent_matrix, see above).
+// InputError for invalid options.
 SolverSummary Solve(const FitProblem& problem, const SolverOptions& options,
                     Eigen::VectorXd* theta);
 

@@ -20,6 +20,8 @@ if(DIFFEOFLOW_PRECOMPILED_HEADERS)
                             ${DIFFEOFLOW_PRECOMPILED_HEADER_LIST} <gtest/gtest.h>)
 endif()
 
+set(DIFFEOFLOW_TESTS_OF_FIELD_FITS ridge_solver_test solver_test barrier_fit_test)
+
 # One executable per test file: tests/<folder>/<unit>_test.cpp.
 file(GLOB_RECURSE DIFFEOFLOW_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cpp)
 foreach(source ${DIFFEOFLOW_TEST_SOURCES})
@@ -32,6 +34,12 @@ foreach(source ${DIFFEOFLOW_TEST_SOURCES})
   get_filename_component(folder ${source} DIRECTORY)
   get_filename_component(layer ${folder} NAME)
   target_link_libraries(${name} PRIVATE diffeoflow::${layer} GTest::gtest_main)
+  # The solvers' tests that fit a field (the ridge, a demonstration problem)
+  # need the library above the problems; the others link the generic solvers
+  # alone, which shows that those need only the FitProblem interface.
+  if(name IN_LIST DIFFEOFLOW_TESTS_OF_FIELD_FITS)
+    target_link_libraries(${name} PRIVATE diffeoflow::ridge)
+  endif()
   target_compile_definitions(${name} PRIVATE ${DIFFEOFLOW_TEST_COMPILE_DEFINITIONS})
   if(layer STREQUAL "experiments")
     add_dependencies(${name} diffeoflow)

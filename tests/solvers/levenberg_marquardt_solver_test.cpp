@@ -8,7 +8,7 @@
 #include <new>
 
 #include "integrators/base/errors.hpp"
-#include "solvers/ridge_solver.hpp"
+#include "solvers/linear_least_squares_solver.hpp"
 #include "tests/solvers/solver_test_problems.hpp"
 
 namespace diffeoflow::testing {

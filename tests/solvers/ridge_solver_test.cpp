@@ -316,13 +316,5 @@ TEST(RidgeSolverTest, InvalidInputThrows) {
   EXPECT_NE(error.find("alternation_rounds"), std::string::npos);
 }
 
-TEST(LinearLeastSquaresTest, DirectSolveReportsNonlinearProblem) {
-  ExponentialFitProblem problem;
-  Eigen::VectorXd theta = Eigen::Vector2d(1.0, -1.0);
-  const SolverSummary summary = SolveLinearLeastSquares(problem, &theta);
-  EXPECT_EQ(summary.termination_type, TerminationType::kMaxIterations);
-  EXPECT_NE(summary.message.find("not linear"), std::string::npos);
-}
-
 }  // namespace
 }  // namespace diffeoflow::testing

@@ -101,8 +101,6 @@ TEST(SolverTest, RidgeOnAGenericProblemIsADirectSolve) {
   const SolverSummary summary = Solve(problem, options, &theta);
   EXPECT_EQ(summary.solver, "linear_least_squares");
   EXPECT_LE((theta - problem.Solution()).norm(), 1e-12 * problem.Solution().norm());
-  options.ridge.learn_latent_matrix = true;
-  EXPECT_THROW(Solve(problem, options, &theta), InputError);
 }
 
 TEST(SolverSummaryTest, NamesReportAndJson) {
