@@ -806,7 +806,9 @@ std::vector<std::string> CompareTables(const Table& table, const Table& referenc
   // when the reference was made (the value that does what the code did
   // before the key existed: its default, unless the default has changed
   // since), so the table must hold that value in every row; a metric has
-  // nothing in the reference to compare with.
+  // nothing in the reference to compare with. An empty cell of a key column
+  // is the same case for one row: a row whose code version predates the key,
+  // merged with newer rows that have it.
   std::map<std::string, std::string> defaults = FitConfig().ToMap();
   defaults["trajectory_weight"] = "0";
   defaults["goal_weight"] = "0";
@@ -841,9 +843,18 @@ std::vector<std::string> CompareTables(const Table& table, const Table& referenc
   const size_t rows = std::min(table.rows.size(), reference.rows.size());
   for (size_t r = 0; r < rows; ++r) {
     for (const auto& [i, j] : shared) {
-      if (table.rows[r][i] != reference.rows[r][j]) {
+      const std::string& value = table.rows[r][i];
+      const std::string& expected = reference.rows[r][j];
+      const auto key = expected.empty() ? defaults.find(table.columns[i]) : defaults.end();
+      if (key != defaults.end()) {
+        if (value != key->second) {
+          differences.push_back("row " + std::to_string(r + 1) + ", " + table.columns[i] +
+                                ": '" + value + "', where the reference's row predates the key " +
+                                "(default '" + key->second + "')");
+        }
+      } else if (value != expected) {
         differences.push_back("row " + std::to_string(r + 1) + ", " + table.columns[i] + ": '" +
-                              table.rows[r][i] + "' against '" + reference.rows[r][j] + "'");
+                              value + "' against '" + expected + "'");
       }
     }
   }

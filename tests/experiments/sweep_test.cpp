@@ -306,6 +306,23 @@ TEST(SweepTableTest, ColumnsNewerThanTheReferenceAreDefaultKeysOrMetrics) {
   Table goal_neutral = table;
   for (auto& row : goal_neutral.rows) row[goal_neutral.Column("goal_weight")] = "0";
   EXPECT_TRUE(CompareTables(goal_neutral, before_goal).empty());
+  // An empty cell of a key column: that row of the reference predates the
+  // key (merged with newer rows), and the same neutral value is expected.
+  Table row_before_goal = table;
+  row_before_goal.rows[1][row_before_goal.Column("goal_weight")] = "";
+  const auto goal_differences = CompareTables(table, row_before_goal);
+  ASSERT_EQ(goal_differences.size(), 1u);
+  EXPECT_NE(goal_differences[0].find("row 2, goal_weight: '50', where the reference's row "
+                                     "predates the key (default '0')"),
+            std::string::npos)
+      << goal_differences[0];
+  Table goal_neutral_row = table;
+  goal_neutral_row.rows[1][goal_neutral_row.Column("goal_weight")] = "0";
+  EXPECT_TRUE(CompareTables(goal_neutral_row, row_before_goal).empty());
+  // An empty metric cell is compared as it is.
+  Table no_rmse = table;
+  no_rmse.rows[0][no_rmse.Column("rmse")] = "";
+  EXPECT_EQ(CompareTables(table, no_rmse).size(), 1u);
   // A metric the reference predates has nothing to compare with; one the
   // reference has and the table lacks is a difference.
   changed = neutral;
