@@ -49,7 +49,8 @@ def write_reference(table, study, index, out):
         rows = [row for row in reader
                 if row[header.index("study")] == study and row[header.index("index")] == str(index)]
     if len(rows) != 1:
-        raise SystemExit(f"{table}: {len(rows)} rows of study {study} with index {index}, not 1")
+        raise LookupError(f"{table}: {len(rows)} rows of study {study} with index {index}, not 1 "
+                          "(a point shared with another study is stored under that study's name)")
     with open(out, "w", newline="") as target:
         writer = csv.writer(target, lineterminator="\n")
         writer.writerow(header)
@@ -84,7 +85,12 @@ def main():
             raise SystemExit(f"{spec}: index out of range (the config has {count} points)")
         out = work / f"{number}_{config_name}_{index}"
         reference = work / f"{number}_{config_name}_{index}_reference.csv"
-        write_reference(table, study_name(config), index, reference)
+        try:
+            write_reference(table, study_name(config), index, reference)
+        except LookupError as error:
+            differing += 1
+            print(f"{spec}: no reference row: {error}")
+            continue
         run = subprocess.run([args.program, "sweep", str(config), "--out", str(out),
                               "--shard", f"{index}/{count}", "--jobs", "1"],
                              env=env, capture_output=True, text=True)
