@@ -1,6 +1,5 @@
 #include "solvers/adam_solver.hpp"
 
-#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <limits>
@@ -60,10 +59,7 @@ SolverSummary SolveAdam(const FitProblem& problem, const AdamOptions& options,
   if (theta == nullptr || theta->size() != P) {
     throw InputError("adam: theta must have " + std::to_string(P) + " entries");
   }
-  const auto start = std::chrono::steady_clock::now();
-  auto elapsed = [&start] {
-    return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  };
+  const Stopwatch stopwatch;
   const double nan = std::numeric_limits<double>::quiet_NaN();
 
   SolverSummary summary;
@@ -93,7 +89,7 @@ SolverSummary SolveAdam(const FitProblem& problem, const AdamOptions& options,
     summary.message = std::move(message);
     summary.iterations = epochs_done;
     summary.final_cost = cost;
-    summary.wall_time_seconds = elapsed();
+    summary.wall_time_seconds = stopwatch.Seconds();
     summary.time_per_iteration = summary.wall_time_seconds / std::max(1, epochs_done);
     return summary;
   };
@@ -145,7 +141,8 @@ SolverSummary SolveAdam(const FitProblem& problem, const AdamOptions& options,
                            gradient.lpNorm<Eigen::Infinity>() <= options.gradient_tolerance;
     if (epoch % options.log_every == 0 || is_last || converged) {
       summary.log.push_back({epoch, cost, full_batch ? gradient.norm() : nan,
-                             epoch == 0 ? 0.0 : (x - epoch_start).norm(), elapsed()});
+                             epoch == 0 ? 0.0 : (x - epoch_start).norm(),
+                             stopwatch.Seconds()});
       if (options.on_iteration && !options.on_iteration(summary.log.back())) {
         return finish(TerminationType::kUserFailure,
                       Format("stopped by the caller at epoch %d (cost %.6e)", epoch, cost), epoch,

@@ -1,7 +1,6 @@
 #include "solvers/linear_least_squares_solver.hpp"
 
 #include <Eigen/Cholesky>
-#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <limits>
@@ -9,22 +8,13 @@
 #include "integrators/base/errors.hpp"
 
 namespace diffeoflow {
-namespace {
-
-using Clock = std::chrono::steady_clock;
-
-double Seconds(Clock::time_point start) {
-  return std::chrono::duration<double>(Clock::now() - start).count();
-}
-
-}  // namespace
 
 SolverSummary SolveLinearLeastSquares(const FitProblem& problem, Eigen::VectorXd* theta) {
   const int P = problem.NumParameters();
   if (theta == nullptr || theta->size() != P) {
     throw InputError("linear least squares: theta must have " + std::to_string(P) + " entries");
   }
-  const auto start = Clock::now();
+  const Stopwatch stopwatch;
   const double nan = std::numeric_limits<double>::quiet_NaN();
   SolverSummary summary;
   summary.solver = "linear_least_squares";
@@ -34,7 +24,7 @@ SolverSummary SolveLinearLeastSquares(const FitProblem& problem, Eigen::VectorXd
     summary.termination_type = type;
     summary.message = std::move(message);
     summary.iterations = iterations;
-    summary.wall_time_seconds = Seconds(start);
+    summary.wall_time_seconds = stopwatch.Seconds();
     summary.time_per_iteration = summary.wall_time_seconds / std::max(1, iterations);
     return summary;
   };
@@ -57,7 +47,7 @@ SolverSummary SolveLinearLeastSquares(const FitProblem& problem, Eigen::VectorXd
     g.noalias() += J.transpose() * r;
   }
   summary.initial_cost = cost;
-  summary.log.push_back({0, cost, g.norm(), 0.0, Seconds(start)});
+  summary.log.push_back({0, cost, g.norm(), 0.0, stopwatch.Seconds()});
   Eigen::LLT<Eigen::MatrixXd, Eigen::Lower> llt(K);
   if (llt.info() != Eigen::Success) {
     summary.final_cost = cost;
@@ -74,7 +64,7 @@ SolverSummary SolveLinearLeastSquares(const FitProblem& problem, Eigen::VectorXd
   }
   *theta = candidate;
   summary.final_cost = actual;
-  summary.log.push_back({1, actual, nan, delta.norm(), Seconds(start)});
+  summary.log.push_back({1, actual, nan, delta.norm(), stopwatch.Seconds()});
   char buffer[256];
   if (std::abs(actual - predicted) > 1e-8 * std::max(cost, 1e-300) + 1e-14) {
     std::snprintf(buffer, sizeof(buffer),

@@ -2,7 +2,6 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
-#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <limits>
@@ -47,12 +46,6 @@ void DeterministicGram(const Eigen::MatrixXd& X, int num_threads, Eigen::MatrixX
 }
 
 namespace {
-
-using Clock = std::chrono::steady_clock;
-
-double Seconds(Clock::time_point start) {
-  return std::chrono::duration<double>(Clock::now() - start).count();
-}
 
 // lambda I + sum_k w_k G_k^T G_k (m x m).
 Eigen::MatrixXd Regulariser(const LatentEulerProblem& problem) {
@@ -173,7 +166,7 @@ SolverSummary SolveRidge(LatentEulerProblem* problem, const RidgeOptions& option
   std::string error;
   if (!options.IsValid(&error)) throw InputError("ridge options: " + error);
   if (problem == nullptr || theta == nullptr) throw InputError("ridge: null problem or theta");
-  const auto start = Clock::now();
+  const Stopwatch stopwatch;
   const int P = problem->NumParameters();
 
   SolverSummary summary;
@@ -184,13 +177,14 @@ SolverSummary SolveRidge(LatentEulerProblem* problem, const RidgeOptions& option
   Eigen::VectorXd x = theta->size() == P ? *theta : Eigen::VectorXd::Zero(P);
   Eigen::MatrixXd A = problem->LatentMatrix();
   summary.initial_cost = problem->CostWith(x.data(), A);
-  summary.log.push_back({0, summary.initial_cost, GradientNorm(*problem, x, A), 0.0, Seconds(start)});
+  summary.log.push_back(
+      {0, summary.initial_cost, GradientNorm(*problem, x, A), 0.0, stopwatch.Seconds()});
 
   auto finish = [&](TerminationType type, std::string message, int rounds) {
     summary.termination_type = type;
     summary.message = std::move(message);
     summary.iterations = rounds;
-    summary.wall_time_seconds = Seconds(start);
+    summary.wall_time_seconds = stopwatch.Seconds();
     summary.time_per_iteration = summary.wall_time_seconds / std::max(1, rounds);
     return summary;
   };
@@ -212,7 +206,7 @@ SolverSummary SolveRidge(LatentEulerProblem* problem, const RidgeOptions& option
     *theta = solution;
     summary.final_cost = problem->CostWith(theta->data(), A);
     summary.log.push_back({1, summary.final_cost, GradientNorm(*problem, *theta, A), step,
-                           Seconds(start)});
+                           stopwatch.Seconds()});
     return finish(TerminationType::kConverged, "closed form (A = I, shared m x m system)", 1);
   }
 
@@ -245,7 +239,8 @@ SolverSummary SolveRidge(LatentEulerProblem* problem, const RidgeOptions& option
     const double step = (solution - x).norm();
     x = solution;
     const double new_cost = problem->CostWith(x.data(), A);
-    summary.log.push_back({round, new_cost, GradientNorm(*problem, x, A), step, Seconds(start)});
+    summary.log.push_back(
+        {round, new_cost, GradientNorm(*problem, x, A), step, stopwatch.Seconds()});
     const double decrease = (cost - new_cost) / std::max(cost, std::numeric_limits<double>::min());
     cost = new_cost;
     if (options.learn_latent_matrix) problem->SetLatentMatrix(A);

@@ -11,6 +11,7 @@
 // ridge: one entry per alternation round). A quantity a solver does not know
 // is NaN (written as null in JSON).
 #include <array>
+#include <chrono>
 #include <nlohmann/json_fwd.hpp>
 #include <functional>
 #include <limits>
@@ -38,6 +39,18 @@ struct EnumNames<TerminationType> {
        {TerminationType::kDiverged, "diverged"},
        {TerminationType::kNumericalFailure, "numerical_failure"},
        {TerminationType::kUserFailure, "user_failure"}}};
+};
+
+// Wall seconds since construction on the steady clock: what every solver
+// reports as wall_time_seconds and as its log entries' elapsed_seconds.
+class Stopwatch {
+ public:
+  double Seconds() const {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+  }
+
+ private:
+  std::chrono::steady_clock::time_point start_ = std::chrono::steady_clock::now();
 };
 
 struct SolverIterationLog {
