@@ -85,13 +85,8 @@ SolverSummary SolveAdam(const FitProblem& problem, const AdamOptions& options,
   double beta1_power = 1.0, beta2_power = 1.0;
 
   auto finish = [&](TerminationType type, std::string message, int epochs_done, double cost) {
-    summary.termination_type = type;
-    summary.message = std::move(message);
-    summary.iterations = epochs_done;
     summary.final_cost = cost;
-    summary.wall_time_seconds = stopwatch.Seconds();
-    summary.time_per_iteration = summary.wall_time_seconds / std::max(1, epochs_done);
-    return summary;
+    return summary.Finish(type, std::move(message), epochs_done, stopwatch.Seconds());
   };
 
   double best_cost = nan;

@@ -230,17 +230,16 @@ SolverSummary SolveLevenbergMarquardt(const FitProblem& problem,
   ceres::Solve(solver_options, &ceres_problem, &ceres_summary);
   evaluation_errors.RethrowFirst();
 
-  summary.termination_type = FromCeres(ceres_summary.termination_type);
-  summary.message = ceres_summary.message + " (linear solver " + ToString(options.linear_solver) +
-                    ", " + ToString(dense_linear_algebra) + ", " + std::to_string(ceres_summary.num_successful_steps) + " accepted / " +
-                    std::to_string(ceres_summary.num_unsuccessful_steps) + " rejected steps)";
+  // Ceres counts iteration 0 (the initial evaluation) in `iterations`.
+  summary.Finish(FromCeres(ceres_summary.termination_type),
+                 ceres_summary.message + " (linear solver " + ToString(options.linear_solver) +
+                     ", " + ToString(dense_linear_algebra) + ", " +
+                     std::to_string(ceres_summary.num_successful_steps) + " accepted / " +
+                     std::to_string(ceres_summary.num_unsuccessful_steps) + " rejected steps)",
+                 std::max(0, static_cast<int>(ceres_summary.iterations.size()) - 1),
+                 ceres_summary.total_time_in_seconds);
   summary.initial_cost = ceres_summary.initial_cost;
   summary.final_cost = ceres_summary.final_cost;
-  // Ceres counts iteration 0 (the initial evaluation) in `iterations`.
-  summary.iterations = std::max(0, static_cast<int>(ceres_summary.iterations.size()) - 1);
-  summary.wall_time_seconds = ceres_summary.total_time_in_seconds;
-  summary.time_per_iteration =
-      summary.wall_time_seconds / std::max(1, summary.iterations);
   summary.evaluation_seconds = ceres_summary.residual_evaluation_time_in_seconds +
                                ceres_summary.jacobian_evaluation_time_in_seconds;
   summary.linear_solver_seconds = ceres_summary.linear_solver_time_in_seconds;

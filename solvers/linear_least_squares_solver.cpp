@@ -21,12 +21,7 @@ SolverSummary SolveLinearLeastSquares(const FitProblem& problem, Eigen::VectorXd
   summary.num_parameters = P;
   summary.num_residuals = problem.NumResiduals();
   auto finish = [&](TerminationType type, std::string message, int iterations) {
-    summary.termination_type = type;
-    summary.message = std::move(message);
-    summary.iterations = iterations;
-    summary.wall_time_seconds = stopwatch.Seconds();
-    summary.time_per_iteration = summary.wall_time_seconds / std::max(1, iterations);
-    return summary;
+    return summary.Finish(type, std::move(message), iterations, stopwatch.Seconds());
   };
 
   Eigen::MatrixXd K = Eigen::MatrixXd::Zero(P, P);

@@ -181,12 +181,7 @@ SolverSummary SolveRidge(LatentEulerProblem* problem, const RidgeOptions& option
       {0, summary.initial_cost, GradientNorm(*problem, x, A), 0.0, stopwatch.Seconds()});
 
   auto finish = [&](TerminationType type, std::string message, int rounds) {
-    summary.termination_type = type;
-    summary.message = std::move(message);
-    summary.iterations = rounds;
-    summary.wall_time_seconds = stopwatch.Seconds();
-    summary.time_per_iteration = summary.wall_time_seconds / std::max(1, rounds);
-    return summary;
+    return summary.Finish(type, std::move(message), rounds, stopwatch.Seconds());
   };
   char buffer[256];
   auto factorisation_failure = [&](int round) {

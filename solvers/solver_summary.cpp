@@ -1,8 +1,10 @@
 #include "solvers/solver_summary.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <nlohmann/json.hpp>
+#include <utility>
 
 #include "integrators/base/errors.hpp"
 
@@ -12,6 +14,16 @@ bool SolverSummary::IsSolutionUsable() const {
   return termination_type == TerminationType::kConverged ||
          termination_type == TerminationType::kMaxIterations ||
          (termination_type == TerminationType::kDiverged && final_cost < initial_cost);
+}
+
+SolverSummary& SolverSummary::Finish(TerminationType type, std::string message, int iterations,
+                                     double wall_time_seconds) {
+  termination_type = type;
+  this->message = std::move(message);
+  this->iterations = iterations;
+  this->wall_time_seconds = wall_time_seconds;
+  time_per_iteration = wall_time_seconds / std::max(1, iterations);
+  return *this;
 }
 
 std::string SolverSummary::BriefReport() const {

@@ -89,6 +89,10 @@ struct SolverSummary {
   // diverged Adam run is usable only when its best iterate, which theta holds,
   // has a cost below the initial one.
   bool IsSolutionUsable() const;
+  // Records how the solve ended: termination, message, iterations, wall time
+  // and time_per_iteration = wall_time_seconds / max(1, iterations).
+  SolverSummary& Finish(TerminationType type, std::string message, int iterations,
+                        double wall_time_seconds);
   // One line: solver, termination, costs, iterations, times, message.
   std::string BriefReport() const;
 };
