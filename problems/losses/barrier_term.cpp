@@ -7,31 +7,26 @@ namespace diffeoflow {
 
 BarrierTerm::BarrierTerm(Eigen::MatrixXd points, const CollocationOptions& collocation, double c,
                          const Flow& flow, int points_per_block)
-    : points_(std::move(points)),
+    : points_(std::move(points), points_per_block),
       barrier_weight_(collocation.barrier_weight),
       det_floor_(collocation.det_floor),
       c_(c),
-      flow_(flow),
-      blocks_(SplitIntoBlocks(static_cast<int>(points_.cols()), points_per_block)) {}
+      flow_(flow) {}
 
 std::string BarrierTerm::BlockName(int, int global_block) const {
   return IndexedBlockName("barrier", global_block);
 }
 
-Eigen::Ref<const Eigen::MatrixXd> BarrierTerm::Points(int block) const {
-  return points_.middleCols(blocks_[block].begin, blocks_[block].count);
-}
-
 void BarrierTerm::EvaluateBlock(int block, const TermInput& input, double* residuals,
                                 Eigen::MatrixXd* jacobian) const {
-  const PointRange& range = blocks_[block];
+  const PointRange& range = points_.Range(block);
   const VectorField& field = *input.field;
   const int d = field.Dim();
   const int P = input.num_parameters;
   const int P_field = field.NumParameters();
   const double scale = std::sqrt(barrier_weight_ * c_);
   const double floor = det_floor_;
-  const auto points = points_.middleCols(range.begin, range.count);
+  const auto points = points_.Points(block);
   FlowRequest request;
   request.jacobian = true;
   FlowOutputs out;

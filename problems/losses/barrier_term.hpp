@@ -31,27 +31,25 @@ class BarrierTerm final : public ResidualTerm, public PointCotangentGradient {
   BarrierTerm(Eigen::MatrixXd points, const CollocationOptions& collocation, double c,
               const Flow& flow, int points_per_block);
 
-  int NumBlocks() const override { return static_cast<int>(blocks_.size()); }
-  int BlockSize(int block) const override { return blocks_[block].count; }
+  int NumBlocks() const override { return points_.NumBlocks(); }
+  int BlockSize(int block) const override { return points_.Count(block); }
   std::string BlockName(int block, int global_block) const override;
   void EvaluateBlock(int block, const TermInput& input, double* residuals,
                      Eigen::MatrixXd* jacobian) const override;
   const PointCotangentGradient* AsPointCotangentGradient() const override { return this; }
 
-  int NumPoints(int block) const override { return blocks_[block].count; }
-  Eigen::Ref<const Eigen::MatrixXd> Points(int block) const override;
+  const PointBlocks& BlockPoints() const override { return points_; }
   std::unique_ptr<PointSweep> NewSweep(const std::vector<int>& blocks, const TermInput& input,
                                        int num_threads) const override;
 
  private:
   class Sweep;
 
-  Eigen::MatrixXd points_;  // d x n_barrier
+  PointBlocks points_;  // d x n_barrier
   double barrier_weight_;
   double det_floor_;
   double c_;
   const Flow& flow_;
-  std::vector<PointRange> blocks_;
 };
 
 }  // namespace diffeoflow

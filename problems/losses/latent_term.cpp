@@ -4,7 +4,7 @@ namespace diffeoflow {
 
 void LatentTerm::EvaluateBlock(int block, const TermInput& input, double* residuals,
                                Eigen::MatrixXd* jacobian) const {
-  const PointRange& range = blocks_[block];
+  const PointRange& range = x_.Range(block);
   const VectorField& field = *input.field;
   const LatentDynamics& latent = *input.latent;
   const int d = field.Dim();
@@ -12,7 +12,7 @@ void LatentTerm::EvaluateBlock(int block, const TermInput& input, double* residu
   const int P_field = field.NumParameters();
   // The goal rides along as the last column: z* and dz*/dtheta from the same call.
   Eigen::MatrixXd points(d, n + 1);
-  points.leftCols(n) = x_.middleCols(range.begin, n);
+  points.leftCols(n) = x_.Points(block);
   points.col(n) = goal_;
   FlowRequest request;
   request.parameter_sensitivities = jacobian != nullptr;

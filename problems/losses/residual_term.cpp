@@ -5,12 +5,11 @@
 
 namespace diffeoflow {
 
-std::vector<PointRange> SplitIntoBlocks(int n, int per_block) {
-  std::vector<PointRange> blocks;
+PointBlocks::PointBlocks(Eigen::MatrixXd points, int per_block) : points_(std::move(points)) {
+  const int n = static_cast<int>(points_.cols());
   for (int begin = 0; begin < n; begin += per_block) {
-    blocks.push_back({begin, std::min(per_block, n - begin)});
+    ranges_.push_back({begin, std::min(per_block, n - begin)});
   }
-  return blocks;
 }
 
 std::string IndexedBlockName(const std::string& name, int global_block) {
@@ -21,14 +20,13 @@ DemonstrationPointTerm::DemonstrationPointTerm(std::string name, Eigen::MatrixXd
                                                Eigen::MatrixXd x_dot, Eigen::VectorXd goal,
                                                const Flow& flow, int points_per_block)
     : name_(std::move(name)),
-      x_(std::move(x)),
+      x_(std::move(x), points_per_block),
       x_dot_(std::move(x_dot)),
       goal_(std::move(goal)),
-      flow_(flow),
-      blocks_(SplitIntoBlocks(static_cast<int>(x_.cols()), points_per_block)) {}
+      flow_(flow) {}
 
 int DemonstrationPointTerm::BlockSize(int block) const {
-  return blocks_[block].count * static_cast<int>(x_.rows());
+  return x_.Count(block) * static_cast<int>(x_.All().rows());
 }
 
 std::string DemonstrationPointTerm::BlockName(int, int global_block) const {

@@ -49,8 +49,24 @@ struct PointRange {
   int count;
 };
 
-// n points in chunks of per_block (the last one shorter), in order.
-std::vector<PointRange> SplitIntoBlocks(int n, int per_block);
+// A term's points (d x n) in blocks of per_block consecutive points, in order (the last block
+// may be shorter): what every term over a point set shares.
+class PointBlocks {
+ public:
+  PointBlocks(Eigen::MatrixXd points, int per_block);
+  int NumBlocks() const { return static_cast<int>(ranges_.size()); }
+  const PointRange& Range(int block) const { return ranges_[block]; }
+  int Count(int block) const { return ranges_[block].count; }
+  // The block's points, d x Count(block).
+  Eigen::Ref<const Eigen::MatrixXd> Points(int block) const {
+    return points_.middleCols(ranges_[block].begin, ranges_[block].count);
+  }
+  const Eigen::MatrixXd& All() const { return points_; }
+
+ private:
+  Eigen::MatrixXd points_;
+  std::vector<PointRange> ranges_;
+};
 
 // "name[global_block]": block names carry the index of the block in the whole problem, which
 // is what a solver's log refers to.
@@ -99,9 +115,8 @@ class PointSweep {
 class PointCotangentGradient {
  public:
   virtual ~PointCotangentGradient() = default;
-  virtual int NumPoints(int block) const = 0;
-  // The block's points, d x NumPoints(block).
-  virtual Eigen::Ref<const Eigen::MatrixXd> Points(int block) const = 0;
+  // The term's points by block: what the flow runs the sweep on.
+  virtual const PointBlocks& BlockPoints() const = 0;
   // blocks: this term's blocks in the order chosen, possibly none (a block listed twice counts
   // twice); the sweep's points are theirs in that order. Made before the flow runs, so it may
   // evaluate what every cotangent needs (z* for the velocity term). May throw NumericalError.
@@ -131,7 +146,7 @@ class ThetaGradient {
 // consecutive points ("<name>[k]", d residuals a point).
 class DemonstrationPointTerm : public ResidualTerm {
  public:
-  int NumBlocks() const override { return static_cast<int>(blocks_.size()); }
+  int NumBlocks() const override { return x_.NumBlocks(); }
   int BlockSize(int block) const override;
   std::string BlockName(int block, int global_block) const override;
 
@@ -141,11 +156,10 @@ class DemonstrationPointTerm : public ResidualTerm {
                          Eigen::VectorXd goal, const Flow& flow, int points_per_block);
 
   std::string name_;
-  Eigen::MatrixXd x_;      // d x N
+  PointBlocks x_;          // d x N
   Eigen::MatrixXd x_dot_;  // d x N
   Eigen::VectorXd goal_;
   const Flow& flow_;
-  std::vector<PointRange> blocks_;
 };
 
 }  // namespace diffeoflow

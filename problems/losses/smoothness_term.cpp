@@ -7,14 +7,13 @@ namespace diffeoflow {
 
 SmoothnessTerm::SmoothnessTerm(Eigen::MatrixXd points, const CollocationOptions& collocation,
                                double c, int points_per_block)
-    : points_(std::move(points)),
+    : points_(std::move(points), points_per_block),
       dv_weight_(collocation.dv_weight),
       v_weight_(collocation.v_weight),
-      c_(c),
-      blocks_(SplitIntoBlocks(static_cast<int>(points_.cols()), points_per_block)) {}
+      c_(c) {}
 
 int SmoothnessTerm::RowsPerPoint() const {
-  const int d = static_cast<int>(points_.rows());
+  const int d = static_cast<int>(points_.All().rows());
   return (dv_weight_ > 0.0 ? d * d : 0) + (v_weight_ > 0.0 ? d : 0);
 }
 
@@ -24,7 +23,7 @@ std::string SmoothnessTerm::BlockName(int, int global_block) const {
 
 void SmoothnessTerm::EvaluateBlock(int block, const TermInput& input, double* residuals,
                                    Eigen::MatrixXd* jacobian) const {
-  const PointRange& range = blocks_[block];
+  const PointRange& range = points_.Range(block);
   const VectorField& field = *input.field;
   const int d = field.Dim();
   const int P = input.num_parameters;
@@ -44,7 +43,7 @@ void SmoothnessTerm::EvaluateBlock(int block, const TermInput& input, double* re
     dDV_dtheta.resize(d * d, P_field);
   }
   for (int k = 0; k < range.count; ++k) {
-    const double* s = points_.col(range.begin + k).data();
+    const double* s = points_.All().col(range.begin + k).data();
     field.Evaluate(s, v.data(), DV.data(), nullptr, *workspace);
     double* r = residuals + k * rows_per_point;
     int row = k * rows_per_point;
@@ -75,9 +74,9 @@ void SmoothnessTerm::AddCostAndFieldGradient(const std::vector<int>& blocks,
   Eigen::VectorXd v(d), v_bar(d);
   Eigen::MatrixXd DV(d, d), DV_bar(d, d);
   for (int block : blocks) {
-    const PointRange& range = blocks_[block];
+    const PointRange& range = points_.Range(block);
     for (int k = 0; k < range.count; ++k) {
-      const double* s = points_.col(range.begin + k).data();
+      const double* s = points_.All().col(range.begin + k).data();
       field.Evaluate(s, v.data(), DV.data(), nullptr, *workspace);
       *cost += 0.5 * (dv_weight * DV.squaredNorm() + v_weight * v.squaredNorm());
       v_bar = v_weight * v;

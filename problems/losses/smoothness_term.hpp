@@ -25,8 +25,8 @@ class SmoothnessTerm final : public ResidualTerm, public FieldGradient {
   SmoothnessTerm(Eigen::MatrixXd points, const CollocationOptions& collocation, double c,
                  int points_per_block);
 
-  int NumBlocks() const override { return static_cast<int>(blocks_.size()); }
-  int BlockSize(int block) const override { return blocks_[block].count * RowsPerPoint(); }
+  int NumBlocks() const override { return points_.NumBlocks(); }
+  int BlockSize(int block) const override { return points_.Count(block) * RowsPerPoint(); }
   std::string BlockName(int block, int global_block) const override;
   void EvaluateBlock(int block, const TermInput& input, double* residuals,
                      Eigen::MatrixXd* jacobian) const override;
@@ -38,11 +38,10 @@ class SmoothnessTerm final : public ResidualTerm, public FieldGradient {
  private:
   int RowsPerPoint() const;
 
-  Eigen::MatrixXd points_;  // d x n
+  PointBlocks points_;  // d x n
   double dv_weight_;
   double v_weight_;
   double c_;
-  std::vector<PointRange> blocks_;
 };
 
 }  // namespace diffeoflow

@@ -111,7 +111,7 @@ bool TermSumProblem::ReverseCostAndGradient(const std::vector<int>& chosen, cons
     const ResidualTerm& term = *terms_[ref.term];
     if (const PointCotangentGradient* points = term.AsPointCotangentGradient()) {
       term_blocks[ref.term].push_back(ref.block);
-      num_points += points->NumPoints(ref.block);
+      num_points += points->BlockPoints().Count(ref.block);
     } else if (term.AsFieldGradient() != nullptr) {
       term_blocks[ref.term].push_back(ref.block);
       field_gradient = true;
@@ -150,10 +150,11 @@ bool TermSumProblem::ReverseCostAndGradient(const std::vector<int>& chosen, cons
   for (int t = 0; t < num_terms; ++t) {
     const PointCotangentGradient* point_term = terms_[t]->AsPointCotangentGradient();
     if (point_term == nullptr) continue;
+    const PointBlocks& blocks = point_term->BlockPoints();
     int column = offsets.back();
     for (int block : term_blocks[t]) {
-      const int count = point_term->NumPoints(block);
-      points.middleCols(column, count) = point_term->Points(block);
+      const int count = blocks.Count(block);
+      points.middleCols(column, count) = blocks.Points(block);
       column += count;
     }
     sweep_terms.push_back(t);

@@ -7,17 +7,13 @@
 
 namespace diffeoflow {
 
-Eigen::Ref<const Eigen::MatrixXd> VelocityTerm::Points(int block) const {
-  return x_.middleCols(blocks_[block].begin, blocks_[block].count);
-}
-
 void VelocityTerm::EvaluateBlock(int block, const TermInput& input, double* residuals,
                                  Eigen::MatrixXd* jacobian) const {
-  const PointRange& range = blocks_[block];
+  const PointRange& range = x_.Range(block);
   const int d = input.field->Dim();
   const NaturalGradientSystem system(*input.field, flow_, goal_, *input.latent);
   Eigen::MatrixXd f;
-  system.VelocityAndSensitivities(x_.middleCols(range.begin, range.count), &f, jacobian);
+  system.VelocityAndSensitivities(x_.Points(block), &f, jacobian);
   Eigen::Map<Eigen::MatrixXd>(residuals, d, range.count) =
       x_dot_.middleCols(range.begin, range.count) - f;
   if (jacobian) *jacobian = -*jacobian;
@@ -29,11 +25,11 @@ class VelocityTerm::Sweep final : public PointSweep {
         int num_threads)
       : term_(term), A_(input.latent->A()), d_(input.field->Dim()), z_star_(d_) {
     n_ = 0;
-    for (int block : blocks) n_ += term.blocks_[block].count;
+    for (int block : blocks) n_ += term.x_.Count(block);
     x_dot_.resize(d_, n_);
     int column = 0;
     for (int block : blocks) {
-      const PointRange& range = term.blocks_[block];
+      const PointRange& range = term.x_.Range(block);
       x_dot_.middleCols(column, range.count) = term.x_dot_.middleCols(range.begin, range.count);
       column += range.count;
     }

@@ -49,8 +49,7 @@ class VelocityTerm final : public DemonstrationPointTerm, public PointCotangentG
                      Eigen::MatrixXd* jacobian) const override;
   const PointCotangentGradient* AsPointCotangentGradient() const override { return this; }
 
-  int NumPoints(int block) const override { return blocks_[block].count; }
-  Eigen::Ref<const Eigen::MatrixXd> Points(int block) const override;
+  const PointBlocks& BlockPoints() const override { return x_; }
   std::unique_ptr<PointSweep> NewSweep(const std::vector<int>& blocks, const TermInput& input,
                                        int num_threads) const override;
 
