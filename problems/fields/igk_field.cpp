@@ -1,3 +1,7 @@
+// First: the SIMD clones and whether they fuse multiply-adds
+// (integrators/base/simd_clones.hpp).
+#include "integrators/base/simd_clones.hpp"
+
 #include "problems/fields/igk_field.hpp"
 
 #include <algorithm>
@@ -32,6 +36,94 @@ int CentreCount(const Eigen::MatrixXd& centres) {
   }
   if (!centres.allFinite()) throw InputError("IGK field: centres must be finite");
   return static_cast<int>(centres.rows());
+}
+
+// The adjoint of LinearField with the Gaussian features written out: with
+// g_i = DV_bar e_i and V = W^T k,
+//   W_bar(i, a) += k_i (v_bar_a - 2 l g_ia)
+//   s_bar       += sum_i k_i e_i (4 l^2 W_i.g_i - 2 l W_i.v_bar) - 2 l DV_bar^T V
+// in one pass over e and k (Kernels), Dphi and D2phi never stored. DV_bar
+// may be null. Partial sums by lane (i mod kAdjointLanes), as in
+// feature_contraction.cpp, so the order does not depend on the vector width.
+constexpr int kAdjointLanes = 4;
+
+inline double ReduceAdjointLanes(const double* t) { return (t[0] + t[1]) + (t[2] + t[3]); }
+
+template <int D, bool kWithDVbar>
+inline __attribute__((always_inline)) void FeatureAdjoint(
+    int i, int lane, const double* __restrict theta, const double* __restrict k,
+    const double* __restrict e, int m, double two_l, const double (&vb)[D],
+    const double (&dvb)[D][D], double (&acc_s)[D][kAdjointLanes],
+    double (&acc_v)[D][kAdjointLanes], double* __restrict theta_bar) {
+  double g[D] = {};
+  if constexpr (kWithDVbar) {
+    for (int a = 0; a < D; ++a)
+      for (int b = 0; b < D; ++b) g[a] += dvb[a][b] * e[i + static_cast<long>(m) * b];
+  }
+  double w_v = 0.0, w_g = 0.0;
+  for (int a = 0; a < D; ++a) {
+    const double w = theta[D * i + a];
+    w_v += w * vb[a];
+    theta_bar[D * i + a] += k[i] * (vb[a] - two_l * g[a]);
+    if constexpr (kWithDVbar) {
+      w_g += w * g[a];
+      acc_v[a][lane] += k[i] * w;
+    }
+  }
+  const double t = k[i] * (two_l * two_l * w_g - two_l * w_v);
+  for (int c = 0; c < D; ++c) acc_s[c][lane] += t * e[i + static_cast<long>(m) * c];
+}
+
+template <int D, bool kWithDVbar>
+inline __attribute__((always_inline)) void FusedAdjoint(int m, const double* __restrict theta,
+                                                        const double* __restrict k,
+                                                        const double* __restrict e,
+                                                        double two_l, const double* v_bar,
+                                                        const double* DV_bar, double* s_bar,
+                                                        double* __restrict theta_bar) {
+  double vb[D], dvb[D][D] = {};
+  for (int a = 0; a < D; ++a) vb[a] = v_bar[a];
+  if constexpr (kWithDVbar) {
+    for (int b = 0; b < D; ++b)
+      for (int a = 0; a < D; ++a) dvb[a][b] = DV_bar[a + D * b];
+  }
+  double acc_s[D][kAdjointLanes] = {};
+  double acc_v[D][kAdjointLanes] = {};
+  int i = 0;
+  for (; i + kAdjointLanes <= m; i += kAdjointLanes) {
+    for (int lane = 0; lane < kAdjointLanes; ++lane) {
+      FeatureAdjoint<D, kWithDVbar>(i + lane, lane, theta, k, e, m, two_l, vb, dvb, acc_s, acc_v,
+                                    theta_bar);
+    }
+  }
+  for (int lane = 0; i < m; ++i, ++lane) {
+    FeatureAdjoint<D, kWithDVbar>(i, lane, theta, k, e, m, two_l, vb, dvb, acc_s, acc_v,
+                                  theta_bar);
+  }
+  for (int c = 0; c < D; ++c) {
+    double sum = ReduceAdjointLanes(acc_s[c]);
+    if constexpr (kWithDVbar) {
+      double dvb_t_v = 0.0;
+      for (int a = 0; a < D; ++a) dvb_t_v += dvb[a][c] * ReduceAdjointLanes(acc_v[a]);
+      sum -= two_l * dvb_t_v;
+    }
+    s_bar[c] += sum;
+  }
+}
+
+DIFFEOFLOW_SIMD_CLONES
+void FusedAdjoint(int d, int m, const double* theta, const double* k, const double* e,
+                  double two_l, const double* v_bar, const double* DV_bar, double* s_bar,
+                  double* theta_bar) {
+#define DIFFEOFLOW_FUSED(D)                                                                   \
+  return DV_bar ? FusedAdjoint<D, true>(m, theta, k, e, two_l, v_bar, DV_bar, s_bar, theta_bar) \
+                : FusedAdjoint<D, false>(m, theta, k, e, two_l, v_bar, DV_bar, s_bar, theta_bar)
+  switch (d) {
+    case 1: DIFFEOFLOW_FUSED(1);
+    case 2: DIFFEOFLOW_FUSED(2);
+    default: DIFFEOFLOW_FUSED(3);
+  }
+#undef DIFFEOFLOW_FUSED
 }
 
 }  // namespace
@@ -190,6 +282,19 @@ void IgkField::Evaluate(const double* s, double* v, double* DV, double* D2V,
   auto& ws = static_cast<IgkWorkspace&>(workspace);
   ContractFeatures(d_, m_, theta_.data(), ws.k.data(), ws.k.data(), ws.e.data(), 1.0,
                    -2.0 * l_, v, DV);
+}
+
+void IgkField::AccumulateAdjoint(const double* s, const double* v_bar, const double* DV_bar,
+                                 double* s_bar, double* theta_bar,
+                                 VectorField::Workspace& workspace) const {
+  if (d_ > 3) {
+    LinearField::AccumulateAdjoint(s, v_bar, DV_bar, s_bar, theta_bar, workspace);
+    return;
+  }
+  Kernels(s, workspace);
+  auto& ws = static_cast<IgkWorkspace&>(workspace);
+  FusedAdjoint(d_, m_, theta_.data(), ws.k.data(), ws.e.data(), 2.0 * l_, v_bar, DV_bar, s_bar,
+               theta_bar);
 }
 
 }  // namespace diffeoflow

@@ -22,6 +22,10 @@
 //
 // Evaluate without D2V takes a fast path (one pass computing e, k, then the
 // contraction of feature_contraction.hpp); k uses FastExp (fast_exp.hpp, <= 2 ulp from std::exp).
+// AccumulateAdjoint (the reverse pass of Adam's gradient) computes e and k the
+// same way and then one fused pass for d <= 3 (Dphi, D2phi never stored);
+// for d > 3, and in ParameterJacobian / AccumulateParameterGradient, the
+// LinearField formulas run on Features().
 #include <Eigen/Core>
 #include <string>
 #include <vector>
@@ -65,6 +69,9 @@ class IgkField final : public LinearField {
                 VectorField::Workspace& workspace) const override;
   void Evaluate(const double* s, double* v, double* DV, double* D2V,
                 VectorField::Workspace& workspace) const override;
+  void AccumulateAdjoint(const double* s, const double* v_bar, const double* DV_bar,
+                         double* s_bar, double* theta_bar,
+                         VectorField::Workspace& workspace) const override;
 
  private:
   // e = s - c (m x d) and k, into the workspace.

@@ -112,6 +112,88 @@ void FusedValueAndJacobian(int d, int num_blocks, const double* packed, const do
 #undef DIFFEOFLOW_FUSED
 }
 
+// The reverse of the fused pass (LinearField's adjoint formulas with the RFF
+// features written out): per feature i, with g_i = DV_bar alpha_i,
+//   W_bar(i, a) += sqrt(2/m) (cos u_i v_bar_a - sin u_i g_ia)
+//   s_bar       -= sqrt(2/m) sum_i alpha_i (sin u_i W_i.v_bar + cos u_i W_i.g_i)
+// one stream over the packed blocks, with u recomputed (cheaper than a tape
+// of 2m doubles per stage) and Dphi, D2phi never stored. DV_bar may be null.
+// W_bar is written per feature, so the lanes fix only s_bar's summation order.
+template <int D, bool kWithDVbar>
+inline __attribute__((always_inline)) void FusedAdjoint(int num_features, int num_blocks,
+                                                        const double* __restrict packed,
+                                                        const double* s, const double* v_bar,
+                                                        const double* DV_bar, double scale,
+                                                        double* s_bar,
+                                                        double* __restrict theta_bar) {
+  constexpr int kStride = kLanes * (1 + 2 * D);
+  double sv[D], vb[D], dvb[D][D];
+  for (int b = 0; b < D; ++b) sv[b] = s[b];
+  for (int a = 0; a < D; ++a) vb[a] = v_bar[a];
+  if constexpr (kWithDVbar) {
+    for (int b = 0; b < D; ++b)
+      for (int a = 0; a < D; ++a) dvb[a][b] = DV_bar[a + D * b];
+  }
+  double acc_s[D][kLanes] = {};
+  for (int block = 0; block < num_blocks; ++block) {
+    const double* beta = packed + static_cast<long>(kStride) * block;
+    const double* alpha = beta + kLanes;
+    const double* w = alpha + kLanes * D;
+    double sn[kLanes], cs[kLanes];
+    for (int k = 0; k < kLanes; ++k) {
+      double u = beta[k] + alpha[k] * sv[0];
+      for (int b = 1; b < D; ++b) u += alpha[kLanes * b + k] * sv[b];
+      fast_sincos_detail::SinCosKernel(u, sn[k], cs[k]);
+    }
+    double g[D][kLanes] = {};
+    if constexpr (kWithDVbar) {
+      for (int a = 0; a < D; ++a)
+        for (int b = 0; b < D; ++b)
+          for (int k = 0; k < kLanes; ++k) g[a][k] += dvb[a][b] * alpha[kLanes * b + k];
+    }
+    double w_v[kLanes] = {}, w_g[kLanes] = {};
+    double w_bar[D][kLanes];
+    for (int a = 0; a < D; ++a) {
+      for (int k = 0; k < kLanes; ++k) {
+        w_v[k] += w[kLanes * a + k] * vb[a];
+        w_bar[a][k] = cs[k] * vb[a];
+      }
+      if constexpr (kWithDVbar) {
+        for (int k = 0; k < kLanes; ++k) {
+          w_g[k] += w[kLanes * a + k] * g[a][k];
+          w_bar[a][k] -= sn[k] * g[a][k];
+        }
+      }
+    }
+    for (int c = 0; c < D; ++c)
+      for (int k = 0; k < kLanes; ++k)
+        acc_s[c][k] += alpha[kLanes * c + k] * (sn[k] * w_v[k] + cs[k] * w_g[k]);
+    // theta_bar has no padding features: the last block writes only its own.
+    const int count = std::min(kLanes, num_features - kLanes * block);
+    double* out = theta_bar + static_cast<long>(D) * kLanes * block;
+    for (int k = 0; k < count; ++k)
+      for (int a = 0; a < D; ++a) out[D * k + a] += scale * w_bar[a][k];
+  }
+  for (int c = 0; c < D; ++c) s_bar[c] -= scale * ReduceLanes(acc_s[c]);
+}
+
+DIFFEOFLOW_SIMD_CLONES
+void FusedAdjoint(int d, int num_features, int num_blocks, const double* packed, const double* s,
+                  const double* v_bar, const double* DV_bar, double scale, double* s_bar,
+                  double* theta_bar) {
+#define DIFFEOFLOW_FUSED(D)                                                                  \
+  return DV_bar ? FusedAdjoint<D, true>(num_features, num_blocks, packed, s, v_bar, DV_bar,  \
+                                        scale, s_bar, theta_bar)                             \
+                : FusedAdjoint<D, false>(num_features, num_blocks, packed, s, v_bar, DV_bar, \
+                                         scale, s_bar, theta_bar)
+  switch (d) {
+    case 1: DIFFEOFLOW_FUSED(1);
+    case 2: DIFFEOFLOW_FUSED(2);
+    default: DIFFEOFLOW_FUSED(3);
+  }
+#undef DIFFEOFLOW_FUSED
+}
+
 }  // namespace
 
 // sqrt(2/m) sum_i |w_i| |alpha_i| (experiments/analysis/certificate.hpp, section 1).
@@ -262,6 +344,17 @@ void RffField::Evaluate(const double* s, double* v, double* DV, double* D2V,
   auto& ws = static_cast<RffWorkspace&>(workspace);
   ContractFeatures(d_, m_, theta_.data(), ws.cos_u.data(), ws.sin_u.data(), alpha_.data(),
                    scale, -scale, v, DV);
+}
+
+void RffField::AccumulateAdjoint(const double* s, const double* v_bar, const double* DV_bar,
+                                 double* s_bar, double* theta_bar,
+                                 VectorField::Workspace& workspace) const {
+  if (d_ > 3) {
+    LinearField::AccumulateAdjoint(s, v_bar, DV_bar, s_bar, theta_bar, workspace);
+    return;
+  }
+  FusedAdjoint(d_, m_, static_cast<int>(packed_.size()) / (kLanes * (1 + 2 * d_)),
+               packed_.data(), s, v_bar, DV_bar, std::sqrt(2.0 / m_), s_bar, theta_bar);
 }
 
 }  // namespace diffeoflow

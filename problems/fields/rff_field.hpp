@@ -36,9 +36,11 @@
 // (lane k takes i = k mod 8) reduced in a fixed order, so every vector
 // width (SSE2, AVX2, AVX-512 clones, no FMA in the default build) gives the
 // same bits. Other d: u, FastSinCos, then ContractFeatures
-// (feature_contraction.hpp). With D2V,
-// or in ParameterJacobian / AccumulateParameterGradient /
-// AccumulateAdjoint, the LinearField formulas run on Features().
+// (feature_contraction.hpp). AccumulateAdjoint (the reverse pass of Adam's
+// gradient) takes the same kind of fused pass for d <= 3, with the phases
+// recomputed and W_bar written per feature. With D2V, or in
+// ParameterJacobian / AccumulateParameterGradient, and for d > 3, the
+// LinearField formulas run on Features().
 // Packed copy for the fused pass (rebuilt by the constructors and
 // SetParameters): packed_ holds ceil(m/8) blocks of 8 (1 + 2d) doubles,
 // block j = [beta(8) | alpha(:,0)(8) .. alpha(:,d-1)(8) | W(:,0)(8) ..
@@ -99,6 +101,9 @@ class RffField final : public LinearField {
                 VectorField::Workspace& workspace) const override;
   void Evaluate(const double* s, double* v, double* DV, double* D2V,
                 VectorField::Workspace& workspace) const override;
+  void AccumulateAdjoint(const double* s, const double* v_bar, const double* DV_bar,
+                         double* s_bar, double* theta_bar,
+                         VectorField::Workspace& workspace) const override;
   // LinearField::SetParameters, then the packed copy above.
   void SetParameters(const Eigen::Ref<const Eigen::VectorXd>& theta) override;
 

@@ -63,6 +63,42 @@ TEST(RffField, FastPathMatchesLibmFeaturesAtSeedSize) {
   }
 }
 
+// The fused adjoint (AccumulateAdjoint for d <= 3) against the LinearField
+// formulas on the stored features, at m = 900 = 112 x 8 + 4, so the last
+// block is partial: both add onto non-zero starts, with and without DV_bar.
+// Same sines and cosines, sums in a different order: 1e-13 relative to a
+// bound on the terms' sizes. A feature's W_bar written to the wrong slot, a
+// padding lane written past theta_bar or a dropped term gives O(1).
+TEST(RffField, FusedAdjointMatchesFeatureFormulasAtSeedSize) {
+  for (int d : {1, 2, 3}) {
+    RffField field(d, 900, 60.0, 1);
+    field.SetParameters(RandomParameters(field.NumParameters(), 1.0, 3));
+    auto ws = field.NewWorkspace();
+    const Eigen::VectorXd v_bar = RandomParameters(d, 1.0, 4);
+    const Eigen::VectorXd DV_bar = RandomParameters(d * d, 1.0, 5);
+    const Eigen::VectorXd theta_start = RandomParameters(field.NumParameters(), 1.0, 6);
+    const Eigen::VectorXd s_start = RandomParameters(d, 1.0, 7);
+    const double bound = 900 * std::sqrt(2.0 / 900) *
+                         (1.0 + field.Alpha().cwiseAbs().maxCoeff()) *
+                         (1.0 + field.Alpha().cwiseAbs().maxCoeff()) *
+                         (1.0 + field.Parameters().cwiseAbs().maxCoeff());
+    for (const Eigen::VectorXd& s : TestPoints(d, 4, 4, 8)) {
+      for (const double* dv_bar : {DV_bar.data(), static_cast<const double*>(nullptr)}) {
+        Eigen::VectorXd s_fused = s_start, s_reference = s_start;
+        Eigen::VectorXd theta_fused = theta_start, theta_reference = theta_start;
+        field.AccumulateAdjoint(s.data(), v_bar.data(), dv_bar, s_fused.data(),
+                                theta_fused.data(), *ws);
+        field.LinearField::AccumulateAdjoint(s.data(), v_bar.data(), dv_bar,
+                                             s_reference.data(), theta_reference.data(), *ws);
+        EXPECT_LE((s_fused - s_reference).cwiseAbs().maxCoeff(), 1e-13 * bound)
+            << "d = " << d << (dv_bar ? "" : ", no DV_bar");
+        EXPECT_LE((theta_fused - theta_reference).cwiseAbs().maxCoeff(), 1e-13 * bound)
+            << "d = " << d << (dv_bar ? "" : ", no DV_bar");
+      }
+    }
+  }
+}
+
 TEST(RffField, SameSeedSameFeaturesDifferentSeedDifferent) {
   const RffField a(2, 300, 60.0, 42), b(2, 300, 60.0, 42), c(2, 300, 60.0, 43);
   EXPECT_EQ(a.Alpha(), b.Alpha());
