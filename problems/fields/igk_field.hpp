@@ -22,10 +22,10 @@
 //
 // Evaluate without D2V takes a fast path (one pass computing e, k, then the
 // contraction of feature_contraction.hpp); k uses FastExp (fast_exp.hpp, <= 2 ulp from std::exp).
-// AccumulateAdjoint (the reverse pass of Adam's gradient) computes e and k the
-// same way and then one fused pass for d <= 3 (Dphi, D2phi never stored);
-// for d > 3, and in ParameterJacobian / AccumulateParameterGradient, the
-// LinearField formulas run on Features().
+// AccumulateAdjoint (each stage of the flow's adjoint, e.g. Adam's
+// gradient) computes e and k the same way and then one fused pass for
+// d <= 3 (Dphi, D2phi never stored); for d > 3, and in ParameterJacobian /
+// AccumulateParameterGradient, the LinearField formulas run on Features().
 #include <Eigen/Core>
 #include <string>
 #include <vector>

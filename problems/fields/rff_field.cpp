@@ -116,8 +116,9 @@ void FusedValueAndJacobian(int d, int num_blocks, const double* packed, const do
 // features written out): per feature i, with g_i = DV_bar alpha_i,
 //   W_bar(i, a) += sqrt(2/m) (cos u_i v_bar_a - sin u_i g_ia)
 //   s_bar       -= sqrt(2/m) sum_i alpha_i (sin u_i W_i.v_bar + cos u_i W_i.g_i)
-// one stream over the packed blocks, with u recomputed (cheaper than a tape
-// of 2m doubles per stage) and Dphi, D2phi never stored. DV_bar may be null.
+// one stream over the packed blocks, with u and its sine and cosine
+// recomputed as the forward pass does (so the reverse needs no tape), and
+// Dphi, D2phi never stored. DV_bar may be null.
 // W_bar is written per feature, so the lanes fix only s_bar's summation order.
 template <int D, bool kWithDVbar>
 inline __attribute__((always_inline)) void FusedAdjoint(int num_features, int num_blocks,

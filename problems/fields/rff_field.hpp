@@ -36,9 +36,9 @@
 // (lane k takes i = k mod 8) reduced in a fixed order, so every vector
 // width (SSE2, AVX2, AVX-512 clones, no FMA in the default build) gives the
 // same bits. Other d: u, FastSinCos, then ContractFeatures
-// (feature_contraction.hpp). AccumulateAdjoint (the reverse pass of Adam's
-// gradient) takes the same kind of fused pass for d <= 3, with the phases
-// recomputed and W_bar written per feature. With D2V, or in
+// (feature_contraction.hpp). AccumulateAdjoint (each stage of the flow's
+// adjoint, e.g. Adam's gradient) takes the same kind of fused pass for
+// d <= 3, with the phases recomputed and W_bar written per feature. With D2V, or in
 // ParameterJacobian / AccumulateParameterGradient, and for d > 3, the
 // LinearField formulas run on Features().
 // Packed copy for the fused pass (rebuilt by the constructors and
