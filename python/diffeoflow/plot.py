@@ -83,9 +83,10 @@ FORMATS = ("svg", "png")
 DPI = 72
 BARE_METHOD_KEYS = ("field", "solver", "integrator", "loss")
 VERDICTS = ("certified", "checked", "violated", "none")
-# matplotlib's default cycle: method m is drawn in PALETTE[m % 10].
+# matplotlib's default cycle without its grey, which the demonstrations
+# use: method m is drawn in PALETTE[m % 9].
 PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
-           "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
+           "#8c564b", "#e377c2", "#bcbd22", "#17becf")
 DEMO_GREY = "#9a9a9a"
 REPRODUCTION_RED = "#d62728"
 STREAM_COLOUR = "#8796a8"

@@ -65,6 +65,14 @@ def reproductions(synthetic_model):
     return demos, [synthetic_model.rollout(d.x[0], d.t) for d in demos.demos]
 
 
+def test_no_method_colour_is_a_grey_like_the_demonstrations():
+    # A method in a grey would be indistinguishable from the demonstrations
+    # it is drawn over: every colour's channels must spread by more than 0.2.
+    for colour in plot.PALETTE:
+        channels = [int(colour[k:k + 2], 16) / 255 for k in (1, 3, 5)]
+        assert max(channels) - min(channels) > 0.2, colour
+
+
 def test_the_model_figure_is_drawn_to_png_and_svg(synthetic_model, reproductions, tmp_path):
     demos, rollouts = reproductions
     png, svg = tmp_path / "model.png", tmp_path / "model.svg"
