@@ -59,6 +59,25 @@ inline double ReduceLanes(const double* t) {
   return ((t[0] + t[1]) + (t[2] + t[3])) + ((t[4] + t[5]) + (t[6] + t[7]));
 }
 
+// A packed block's sin u and cos u, u = alpha s + beta, in the association of
+// AffinePhases: (beta + alpha_0 s_0) + alpha_1 s_1 + ... The forward and the
+// reverse pass both call it, so the reverse sees the forward's phases bit
+// for bit.
+template <int D>
+inline __attribute__((always_inline)) void BlockPhases(const double* __restrict beta,
+                                                       const double* __restrict alpha,
+                                                       const double (&sv)[D], double (&sn)[kLanes],
+                                                       double (&cs)[kLanes]) {
+  for (int k = 0; k < kLanes; ++k) {
+    double u = beta[k] + alpha[k] * sv[0];
+    for (int b = 1; b < D; ++b) u += alpha[kLanes * b + k] * sv[b];
+    fast_sincos_detail::SinCosKernel(u, sn[k], cs[k]);
+  }
+}
+
+// The number of packed blocks for m features (rff_field.hpp).
+constexpr int PackedBlocks(int m) { return (m + kLanes - 1) / kLanes; }
+
 // packed: ceil(m / 8) blocks of 8 features (rff_field.hpp). DV may be null.
 template <int D, bool kWithDV>
 inline __attribute__((always_inline)) void FusedValueAndJacobian(
@@ -74,12 +93,7 @@ inline __attribute__((always_inline)) void FusedValueAndJacobian(
     const double* alpha = beta + kLanes;          // alpha_b at alpha + kLanes * b
     const double* w = alpha + kLanes * D;         // W_a at w + kLanes * a
     double sn[kLanes], cs[kLanes];
-    for (int k = 0; k < kLanes; ++k) {
-      // Same association as AffinePhases: (beta + alpha_0 s_0) + alpha_1 s_1 + ...
-      double u = beta[k] + alpha[k] * sv[0];
-      for (int b = 1; b < D; ++b) u += alpha[kLanes * b + k] * sv[b];
-      fast_sincos_detail::SinCosKernel(u, sn[k], cs[k]);
-    }
+    BlockPhases<D>(beta, alpha, sv, sn, cs);
     for (int a = 0; a < D; ++a) {
       for (int k = 0; k < kLanes; ++k) acc_v[a][k] += w[kLanes * a + k] * cs[k];
       if constexpr (kWithDV) {
@@ -121,7 +135,7 @@ void FusedValueAndJacobian(int d, int num_blocks, const double* packed, const do
 // Dphi, D2phi never stored. DV_bar may be null.
 // W_bar is written per feature, so the lanes fix only s_bar's summation order.
 template <int D, bool kWithDVbar>
-inline __attribute__((always_inline)) void FusedAdjoint(int num_features, int num_blocks,
+inline __attribute__((always_inline)) void FusedAdjoint(int num_features,
                                                         const double* __restrict packed,
                                                         const double* s, const double* v_bar,
                                                         const double* DV_bar, double scale,
@@ -136,16 +150,13 @@ inline __attribute__((always_inline)) void FusedAdjoint(int num_features, int nu
       for (int a = 0; a < D; ++a) dvb[a][b] = DV_bar[a + D * b];
   }
   double acc_s[D][kLanes] = {};
+  const int num_blocks = PackedBlocks(num_features);
   for (int block = 0; block < num_blocks; ++block) {
     const double* beta = packed + static_cast<long>(kStride) * block;
     const double* alpha = beta + kLanes;
     const double* w = alpha + kLanes * D;
     double sn[kLanes], cs[kLanes];
-    for (int k = 0; k < kLanes; ++k) {
-      double u = beta[k] + alpha[k] * sv[0];
-      for (int b = 1; b < D; ++b) u += alpha[kLanes * b + k] * sv[b];
-      fast_sincos_detail::SinCosKernel(u, sn[k], cs[k]);
-    }
+    BlockPhases<D>(beta, alpha, sv, sn, cs);
     double g[D][kLanes] = {};
     if constexpr (kWithDVbar) {
       for (int a = 0; a < D; ++a)
@@ -179,14 +190,14 @@ inline __attribute__((always_inline)) void FusedAdjoint(int num_features, int nu
 }
 
 DIFFEOFLOW_SIMD_CLONES
-void FusedAdjoint(int d, int num_features, int num_blocks, const double* packed, const double* s,
+void FusedAdjoint(int d, int num_features, const double* packed, const double* s,
                   const double* v_bar, const double* DV_bar, double scale, double* s_bar,
                   double* theta_bar) {
-#define DIFFEOFLOW_FUSED(D)                                                                  \
-  return DV_bar ? FusedAdjoint<D, true>(num_features, num_blocks, packed, s, v_bar, DV_bar,  \
-                                        scale, s_bar, theta_bar)                             \
-                : FusedAdjoint<D, false>(num_features, num_blocks, packed, s, v_bar, DV_bar, \
-                                         scale, s_bar, theta_bar)
+#define DIFFEOFLOW_FUSED(D)                                                                   \
+  return DV_bar ? FusedAdjoint<D, true>(num_features, packed, s, v_bar, DV_bar, scale, s_bar,  \
+                                        theta_bar)                                             \
+                : FusedAdjoint<D, false>(num_features, packed, s, v_bar, DV_bar, scale, s_bar, \
+                                         theta_bar)
   switch (d) {
     case 1: DIFFEOFLOW_FUSED(1);
     case 2: DIFFEOFLOW_FUSED(2);
@@ -274,7 +285,7 @@ void RffField::SetParameters(const Eigen::Ref<const Eigen::VectorXd>& theta) {
 
 void RffField::RebuildProducts() {
   if (d_ > 3) return;  // the generic path reads theta directly
-  const int num_blocks = (m_ + kLanes - 1) / kLanes;
+  const int num_blocks = PackedBlocks(m_);
   const int stride = kLanes * (1 + 2 * d_);
   // Padding features (m up to a multiple of 8) are all zero: u = 0 and
   // W = 0, so they add exact zeros to every sum.
@@ -337,8 +348,7 @@ void RffField::Evaluate(const double* s, double* v, double* DV, double* D2V,
   }
   const double scale = std::sqrt(2.0 / m_);
   if (d_ <= 3) {
-    FusedValueAndJacobian(d_, static_cast<int>(packed_.size()) / (kLanes * (1 + 2 * d_)),
-                          packed_.data(), s, scale, -scale, v, DV);
+    FusedValueAndJacobian(d_, PackedBlocks(m_), packed_.data(), s, scale, -scale, v, DV);
     return;
   }
   Phases(s, workspace);
@@ -354,8 +364,7 @@ void RffField::AccumulateAdjoint(const double* s, const double* v_bar, const dou
     LinearField::AccumulateAdjoint(s, v_bar, DV_bar, s_bar, theta_bar, workspace);
     return;
   }
-  FusedAdjoint(d_, m_, static_cast<int>(packed_.size()) / (kLanes * (1 + 2 * d_)),
-               packed_.data(), s, v_bar, DV_bar, std::sqrt(2.0 / m_), s_bar, theta_bar);
+  FusedAdjoint(d_, m_, packed_.data(), s, v_bar, DV_bar, std::sqrt(2.0 / m_), s_bar, theta_bar);
 }
 
 }  // namespace diffeoflow
