@@ -24,6 +24,14 @@ endif()
 find_package(Threads REQUIRED)
 find_package(Eigen3 3.4 REQUIRED CONFIG)
 find_package(Ceres 2.1 REQUIRED CONFIG)
+# LM's dense normal equations (solvers/levenberg_marquardt_solver.cpp):
+# CBLAS dsyrk and LAPACK dpstrf from whatever libblas.so.3 / liblapack.so.3
+# the system selects, the libraries Ceres itself calls (Generic: link
+# libblas.so / liblapack.so, whose SONAMEs the alternatives resolve, never a
+# vendor's library by its own name).
+set(BLA_VENDOR Generic)
+find_package(BLAS REQUIRED)
+find_package(LAPACK REQUIRED)
 find_package(SUNDIALS 6.4 REQUIRED CONFIG
              COMPONENTS cvodes nvecserial sunmatrixdense sunlinsoldense)
 find_package(PkgConfig REQUIRED)

@@ -9,6 +9,6 @@ apt-get install -y --no-install-recommends \
   libeigen3-dev libceres-dev libsuitesparse-dev libsundials-dev \
   libmatio-dev libgtest-dev libgmock-dev libbenchmark-dev \
   nlohmann-json3-dev libcli11-dev libtomlplusplus-dev python3 \
-  libopenblas0-pthread \
+  libblas-dev liblapack-dev libopenblas0-pthread \
   pybind11-dev python3-dev python3-numpy python3-pytest python3-matplotlib \
   slurm-wlm munge

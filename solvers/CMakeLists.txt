@@ -12,7 +12,7 @@ add_library(diffeoflow_solvers STATIC
 add_library(diffeoflow::solvers ALIAS diffeoflow_solvers)
 target_link_libraries(diffeoflow_solvers
   PUBLIC diffeoflow::fit_problem Ceres::ceres nlohmann_json::nlohmann_json
-  PRIVATE ${CMAKE_DL_LIBS})
+  PRIVATE BLAS::BLAS LAPACK::LAPACK ${CMAKE_DL_LIBS})
 diffeoflow_library_settings(diffeoflow_solvers)
 
 add_library(diffeoflow_ridge STATIC ridge_solver.cpp latent_euler_problem.cpp)

@@ -3,13 +3,30 @@
 #include <ceres/ceres.h>
 #include <dlfcn.h>
 
+#include <algorithm>
+#include <atomic>
+#include <chrono>
 #include <cmath>
+#include <cstddef>
 #include <limits>
 #include <exception>
 #include <memory>
 #include <mutex>
+#include <vector>
 
 #include "integrators/base/errors.hpp"
+#include "integrators/base/parallel_for.hpp"
+
+// Not every cblas.h the system may select (ATLAS's) declares C linkage.
+extern "C" {
+#include <cblas.h>
+}
+
+// LAPACK's pivoted Cholesky of a positive semidefinite matrix (Fortran
+// interface; the trailing argument is the hidden length of uplo).
+extern "C" void dpstrf_(const char* uplo, const int* n, double* a, const int* lda, int* piv,
+                        int* rank, const double* tol, double* work, int* info,
+                        std::size_t uplo_length);
 
 namespace diffeoflow {
 
@@ -96,6 +113,166 @@ class FitProblemBlockCost final : public ceres::CostFunction {
   EvaluationErrors* errors_;
 };
 
+// The whole problem as ONE Ceres cost function that hands Ceres a square
+// root of the Gauss-Newton model instead of r and J (dense_normal_cholesky
+// with LAPACK). Ceres's dense normal Cholesky forms J^T J on one thread with
+// the vector ISA it was compiled for, once per trial step; here J^T J is
+// formed once per Jacobian by BLAS dsyrk on num_threads threads, and Ceres
+// forms the normal equations of a (P + 1) x P matrix instead of N x P.
+//
+// With G = J^T J = Pi U^T U Pi^T (LAPACK's pivoted Cholesky, rank k, U k x P)
+// and g = J^T r:
+//   J~ = [U Pi^T; 0],  r~ = [y; 0; rho],  U_11^T y = (Pi^T g)_(1..k),
+//   rho^2 = |r|^2 - |y|^2,
+// so J~^T J~ = G, J~^T r~ = g and |r~|^2 = |r|^2: |r~ + J~ delta|^2 =
+// |r + J delta|^2 for every step delta. Ceres's LM sees the same cost, the
+// same quadratic model and the same Jacobi scaling (the column norms of J~
+// and J agree), so it takes the same steps up to rounding. J~ is not the
+// derivative of r~: nothing in Ceres's LM asks it to be.
+// A cost-only evaluation (a trial point) returns r~ = (|r|, 0, ..., 0).
+// Rank: dpstrf stops at pivots below P eps max diag(G); the directions it
+// drops carry a gradient of at most sqrt(P eps max diag(G)) |r|.
+//
+// Ceres evaluates its single residual block on one thread at a time, so the
+// buffers are members; the blocks of `problem` are evaluated here, on
+// num_threads threads taking blocks one at a time.
+class GaussNewtonSquareRootCost final : public ceres::CostFunction {
+ public:
+  GaussNewtonSquareRootCost(const FitProblem& problem, int num_threads, EvaluationErrors* errors)
+      : problem_(problem), num_threads_(num_threads), errors_(errors) {
+    const int P = problem.NumParameters();
+    offsets_.resize(problem.NumBlocks() + 1, 0);
+    for (int b = 0; b < problem.NumBlocks(); ++b) offsets_[b + 1] = offsets_[b] + problem.BlockSize(b);
+    set_num_residuals(P + 1);
+    mutable_parameter_block_sizes()->push_back(P);
+    residuals_.resize(offsets_.back());
+  }
+
+  bool Evaluate(double const* const* parameters, double* residuals,
+                double** jacobians) const override {
+    try {
+      return jacobians && jacobians[0] ? EvaluateModel(parameters[0], residuals, jacobians[0])
+                                       : EvaluateCost(parameters[0], residuals);
+    } catch (...) {
+      errors_->Record(std::current_exception());
+      return false;
+    }
+  }
+
+  // Time spent forming and factoring J^T J (inside Ceres's Jacobian
+  // evaluations): the solve books it as linear solver time.
+  double normal_equations_seconds() const { return normal_equations_seconds_; }
+
+ private:
+  // r (and J, row-major N x P, when jacobian is non-null) from every block.
+  bool EvaluateBlocks(const double* theta, double* jacobian) const {
+    const int P = problem_.NumParameters();
+    const int num_blocks = problem_.NumBlocks();
+    std::atomic<int> next{0};
+    std::atomic<bool> ok{true};
+    // A failed block fails the evaluation: the others are not started (as
+    // Ceres does; a trial point far off can make every block slow to fail).
+    ParallelFor(num_threads_, num_threads_, [&](int, int, int) {
+      for (int b = next++; b < num_blocks && ok; b = next++) {
+        double* rows = jacobian ? jacobian + static_cast<std::ptrdiff_t>(offsets_[b]) * P : nullptr;
+        if (!problem_.EvaluateBlock(b, theta, residuals_.data() + offsets_[b], rows)) ok = false;
+      }
+    });
+    return ok && residuals_.allFinite();
+  }
+
+  // The upper triangle of G = J^T J in tiles of kGramTile x kGramTile, each
+  // one single-threaded BLAS call (dsyrk on the diagonal, dgemm above it),
+  // taken by num_threads threads one at a time. The tiles do not depend on
+  // the thread count, so neither do the bits; and OpenBLAS's own threads,
+  // which spin for a while after each call, never compete with the
+  // evaluation threads.
+  void FormGram(int P, int N) const {
+    constexpr int kGramTile = 128;
+    const int num_tiles = (P + kGramTile - 1) / kGramTile;
+    const int num_pairs = num_tiles * (num_tiles + 1) / 2;
+    const double* Jt = jacobian_.data();
+    double* G = gram_.data();
+    std::atomic<int> next{0};
+    ParallelFor(num_threads_, num_threads_, [&](int, int, int) {
+      for (int k = next++; k < num_pairs; k = next++) {
+        // Pair k in row-major order of the upper triangle: (I, J), I <= J.
+        int I = 0, row_start = 0;
+        while (k >= row_start + num_tiles - I) row_start += num_tiles - I++;
+        const int J = I + (k - row_start);
+        const int i0 = I * kGramTile, j0 = J * kGramTile;
+        const int ni = std::min(kGramTile, P - i0), nj = std::min(kGramTile, P - j0);
+        double* tile = G + i0 + static_cast<std::ptrdiff_t>(j0) * P;
+        if (I == J) {
+          cblas_dsyrk(CblasColMajor, CblasUpper, CblasNoTrans, ni, N, 1.0, Jt + i0, P, 0.0, tile, P);
+        } else {
+          cblas_dgemm(CblasColMajor, CblasNoTrans, CblasTrans, ni, nj, N, 1.0, Jt + i0, P, Jt + j0,
+                      P, 0.0, tile, P);
+        }
+      }
+    });
+  }
+
+  bool EvaluateCost(const double* theta, double* residuals) const {
+    if (!EvaluateBlocks(theta, nullptr)) return false;
+    const int P = problem_.NumParameters();
+    std::fill(residuals, residuals + P + 1, 0.0);
+    residuals[0] = residuals_.norm();
+    return true;
+  }
+
+  bool EvaluateModel(const double* theta, double* residuals, double* jacobian) const {
+    const int P = problem_.NumParameters();
+    const int N = offsets_.back();
+    jacobian_.resize(static_cast<std::size_t>(N) * P);
+    if (!EvaluateBlocks(theta, jacobian_.data())) return false;
+    const auto start = std::chrono::steady_clock::now();
+    // Column-major, the row-major N x P Jacobian is J^T (P x N): G = J^T J
+    // in the upper triangle, g = J^T r.
+    gram_.resize(static_cast<std::size_t>(P) * P);
+    FormGram(P, N);
+    Eigen::VectorXd g(P);
+    cblas_dgemv(CblasColMajor, CblasNoTrans, P, N, 1.0, jacobian_.data(), P, residuals_.data(), 1,
+                0.0, g.data(), 1);
+    pivots_.resize(P);
+    work_.resize(2 * static_cast<std::size_t>(P));
+    int rank = 0, info = 0;
+    const double tolerance = -1.0;  // LAPACK's default: P eps max diag(G)
+    dpstrf_("U", &P, gram_.data(), &P, pivots_.data(), &rank, &tolerance, work_.data(), &info, 1);
+    if (info < 0 || !g.allFinite()) return false;
+    // y from U_11^T y = (Pi^T g)_(1..k); PIV(j) = column of G in pivot j (1-based).
+    Eigen::VectorXd y(rank);
+    for (int j = 0; j < rank; ++j) y[j] = g[pivots_[j] - 1];
+    if (rank > 0) {
+      cblas_dtrsv(CblasColMajor, CblasUpper, CblasTrans, CblasNonUnit, rank, gram_.data(), P,
+                  y.data(), 1);
+    }
+    std::fill(residuals, residuals + P + 1, 0.0);
+    for (int j = 0; j < rank; ++j) residuals[j] = y[j];
+    residuals[P] = std::sqrt(std::max(0.0, residuals_.squaredNorm() - y.squaredNorm()));
+    // Row j of J~ (row-major): U(j, l) in column PIV(l) - 1, for l >= j.
+    std::fill(jacobian, jacobian + static_cast<std::size_t>(P + 1) * P, 0.0);
+    for (int l = 0; l < P; ++l) {
+      const int column = pivots_[l] - 1;
+      for (int j = 0; j <= std::min(l, rank - 1); ++j) {
+        jacobian[static_cast<std::size_t>(j) * P + column] = gram_[static_cast<std::size_t>(l) * P + j];
+      }
+    }
+    normal_equations_seconds_ +=
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    return std::isfinite(residuals[P]) && y.allFinite();
+  }
+
+  const FitProblem& problem_;
+  int num_threads_;
+  EvaluationErrors* errors_;
+  std::vector<int> offsets_;  // block b: rows [offsets_[b], offsets_[b + 1])
+  mutable Eigen::VectorXd residuals_;
+  mutable std::vector<double> jacobian_, gram_, work_;
+  mutable std::vector<int> pivots_;
+  mutable double normal_equations_seconds_ = 0.0;
+};
+
 // Records the per-iteration log and the last accepted iterate. With
 // update_state_every_iteration the parameter block holds the current
 // (accepted) iterate whenever the callback runs.
@@ -174,21 +351,34 @@ SolverSummary SolveLevenbergMarquardt(const FitProblem& problem,
   Eigen::VectorXd x = *theta;
   Eigen::VectorXd last_good = x;
 
-  // Ceres holds the whole Jacobian; its size is checked before it is made.
+  // Ceres holds the whole Jacobian (the square-root model below: the fit's
+  // N x P here and Ceres's (P + 1) x P); its size is checked before it is made.
   constexpr double kMaxJacobianEntries = 1u << 30;
-  if (static_cast<double>(summary.num_residuals) * P > kMaxJacobianEntries) {
+  if (static_cast<double>(std::max(summary.num_residuals, P + 1)) * P > kMaxJacobianEntries) {
     throw InputError("the fit has " + std::to_string(summary.num_residuals) + " residuals and " +
                      std::to_string(P) +
                      " parameters, a Jacobian larger than the limit of 2^30 entries: use fewer "
                      "features (or smaller layers) or fewer collocation points");
   }
 
+  const DenseLinearAlgebra dense_linear_algebra =
+      ResolveDenseLinearAlgebra(options.dense_linear_algebra);
+  const bool square_root_model = options.linear_solver == LinearSolverType::kDenseNormalCholesky &&
+                                 dense_linear_algebra == DenseLinearAlgebra::kLapack;
   EvaluationErrors evaluation_errors;
   ceres::Problem::Options problem_options;
   // The Ceres problem must not outlive `problem`; it owns only the wrappers.
   ceres::Problem ceres_problem(problem_options);
-  for (int b = 0; b < problem.NumBlocks(); ++b) {
-    ceres_problem.AddResidualBlock(new FitProblemBlockCost(problem, b, &evaluation_errors), nullptr, x.data());
+  const GaussNewtonSquareRootCost* square_root_cost = nullptr;
+  if (square_root_model) {
+    auto* cost = new GaussNewtonSquareRootCost(problem, options.num_threads, &evaluation_errors);
+    square_root_cost = cost;
+    ceres_problem.AddResidualBlock(cost, nullptr, x.data());
+  } else {
+    for (int b = 0; b < problem.NumBlocks(); ++b) {
+      ceres_problem.AddResidualBlock(new FitProblemBlockCost(problem, b, &evaluation_errors),
+                                     nullptr, x.data());
+    }
   }
 
   ceres::Solver::Options solver_options;
@@ -201,11 +391,10 @@ SolverSummary SolveLevenbergMarquardt(const FitProblem& problem,
   if (options.linear_solver == LinearSolverType::kSparseNormalCholesky) {
     solver_options.sparse_linear_algebra_library_type = ceres::SUITE_SPARSE;
   }
-  const DenseLinearAlgebra dense_linear_algebra =
-      ResolveDenseLinearAlgebra(options.dense_linear_algebra);
   if (dense_linear_algebra == DenseLinearAlgebra::kLapack) {
     solver_options.dense_linear_algebra_library_type = ceres::LAPACK;
-    SetOpenBlasThreads(options.num_threads);
+    // The square-root model threads its BLAS calls itself (FormGram).
+    SetOpenBlasThreads(square_root_model ? 1 : options.num_threads);
   } else {
     solver_options.dense_linear_algebra_library_type = ceres::EIGEN;
   }
@@ -240,9 +429,13 @@ SolverSummary SolveLevenbergMarquardt(const FitProblem& problem,
                  ceres_summary.total_time_in_seconds);
   summary.initial_cost = ceres_summary.initial_cost;
   summary.final_cost = ceres_summary.final_cost;
+  const double normal_equations_seconds =
+      square_root_cost ? square_root_cost->normal_equations_seconds() : 0.0;
   summary.evaluation_seconds = ceres_summary.residual_evaluation_time_in_seconds +
-                               ceres_summary.jacobian_evaluation_time_in_seconds;
-  summary.linear_solver_seconds = ceres_summary.linear_solver_time_in_seconds;
+                               ceres_summary.jacobian_evaluation_time_in_seconds -
+                               normal_equations_seconds;
+  summary.linear_solver_seconds =
+      ceres_summary.linear_solver_time_in_seconds + normal_equations_seconds;
 
   if (ceres_summary.IsSolutionUsable()) {
     *theta = x;

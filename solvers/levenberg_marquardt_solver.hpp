@@ -9,6 +9,11 @@
 //
 // with the linear solver chosen below, and accepts the step when the cost
 // decreases (mu adapts; 1/mu is the trust-region radius).
+// dense_normal_cholesky with LAPACK instead makes the whole problem ONE cost
+// function that hands Ceres a square root of the same Gauss-Newton model
+// ((P + 1) rows; J^T J formed here by BLAS, threaded on num_threads): the
+// same steps to rounding at a fraction of Ceres's cost of forming J^T J
+// (docs/design.md §4.3).
 //
 // Tolerances (Ceres semantics and defaults):
 //   function:  |dC| / C          <= function_tolerance   (1e-6)
@@ -52,8 +57,10 @@ enum class DenseLinearAlgebra {
   kAuto,    // kLapack when the loaded BLAS is OpenBLAS, else kEigen: the reference
             // BLAS would make LAPACK far slower than Eigen
   kEigen,   // Ceres's Eigen path: single-threaded, the vector ISA Ceres was compiled for
-  kLapack,  // LAPACK/BLAS (dgeqrf, dpotrf): whatever libblas.so.3 / liblapack.so.3 the
-            // system selects; when that is OpenBLAS it runs on num_threads threads
+  kLapack,  // LAPACK/BLAS (dgeqrf; for the normal equations dsyrk/dgemm and dpstrf
+            // here, dpotrf in Ceres): whatever libblas.so.3 / liblapack.so.3 the
+            // system selects; OpenBLAS runs on num_threads threads (dense_qr) or
+            // in tiles on num_threads threads (dense_normal_cholesky)
 };
 template <>
 struct EnumNames<DenseLinearAlgebra> {
@@ -86,7 +93,7 @@ struct LevenbergMarquardtOptions {
   // Pick CGNR only for well-conditioned problems (e.g. larger lambda).
   LinearSolverType linear_solver = LinearSolverType::kDenseNormalCholesky;
   DenseLinearAlgebra dense_linear_algebra = DenseLinearAlgebra::kAuto;
-  int num_threads = 1;  // residual/Jacobian evaluation threads (and OpenBLAS's, see above)
+  int num_threads = 1;  // residual/Jacobian evaluation threads (and BLAS's, see above)
   double initial_trust_region_radius = 1e4;     // Ceres default (1/mu_0)
   int max_linear_solver_iterations = 500;       // CGNR only (Ceres default)
   IterationObserver on_iteration;               // empty: none

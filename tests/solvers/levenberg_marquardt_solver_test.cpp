@@ -3,9 +3,10 @@
 
 #include <gtest/gtest.h>
 
-#include <vector>
-
+#include <cmath>
 #include <new>
+#include <random>
+#include <vector>
 
 #include "integrators/base/errors.hpp"
 #include "solvers/linear_least_squares_solver.hpp"
@@ -195,6 +196,109 @@ TEST(LevenbergMarquardtTest, LapackDenseSolversAgreeWithTheEigenPath) {
     EXPECT_EQ(FromString<DenseLinearAlgebra>(ToString(library)), library);
   }
   EXPECT_THROW(FromString<DenseLinearAlgebra>("mkl"), InputError);
+}
+
+// r = tanh(M theta) - b in blocks of 100 rows, with M random N(0, 1) / sqrt(P)
+// and b from a random theta: nonlinear, with P = 300 parameters (three
+// tiles of the square-root model's J^T J) and, when `duplicate` is set, a
+// last column equal to the first (J^T J singular: the minimiser is not
+// unique, the minimum is).
+class TanhProblem final : public FitProblem {
+ public:
+  TanhProblem(int rows, int parameters, bool duplicate) : M_(rows, parameters), b_(rows) {
+    std::mt19937 rng(7);
+    std::normal_distribution<double> normal;
+    for (Eigen::Index i = 0; i < M_.size(); ++i) M_.data()[i] = normal(rng) / std::sqrt(parameters);
+    if (duplicate) M_.col(parameters - 1) = M_.col(0);
+    Eigen::VectorXd truth(parameters);
+    for (Eigen::Index j = 0; j < truth.size(); ++j) truth[j] = normal(rng);
+    b_ = (M_ * truth).array().tanh().matrix();
+    for (Eigen::Index i = 0; i < b_.size(); ++i) b_[i] += 0.05 * normal(rng);
+  }
+  int NumParameters() const override { return static_cast<int>(M_.cols()); }
+  int NumBlocks() const override { return static_cast<int>(M_.rows() / kRows); }
+  int BlockSize(int) const override { return kRows; }
+  std::string BlockName(int block) const override { return "tanh[" + std::to_string(block) + "]"; }
+  bool EvaluateBlock(int block, const double* theta, double* residuals,
+                     double* jacobian) const override {
+    const int P = NumParameters();
+    const Eigen::VectorXd u = M_.middleRows(block * kRows, kRows) * Eigen::Map<const Eigen::VectorXd>(theta, P);
+    Eigen::Map<Eigen::VectorXd>(residuals, kRows) =
+        u.array().tanh().matrix() - b_.segment(block * kRows, kRows);
+    if (jacobian) {
+      const Eigen::ArrayXd slope = 1.0 - u.array().tanh().square();
+      Eigen::Map<RowMajorMatrix>(jacobian, kRows, P) =
+          slope.matrix().asDiagonal() * M_.middleRows(block * kRows, kRows);
+    }
+    return true;
+  }
+
+ private:
+  static constexpr int kRows = 100;
+  Eigen::MatrixXd M_;
+  Eigen::VectorXd b_;
+};
+
+LevenbergMarquardtOptions NormalEquations(DenseLinearAlgebra library, int threads) {
+  LevenbergMarquardtOptions options;
+  options.linear_solver = LinearSolverType::kDenseNormalCholesky;
+  options.dense_linear_algebra = library;
+  options.num_threads = threads;
+  options.max_iterations = 30;
+  return options;
+}
+
+// With LAPACK the dense normal equations go through the square-root model
+// (J^T J formed here, Ceres handed its Cholesky factor): the same cost and
+// quadratic model as Ceres's own normal equations (the Eigen path), so the
+// same trial steps, accepted and rejected, and iterates that agree to
+// rounding. From theta = 3 (tanh saturated) the first steps are rejected.
+TEST(LevenbergMarquardtTest, TheSquareRootModelTakesCeresSteps) {
+  TanhProblem problem(900, 300, false);
+  const Eigen::VectorXd start = Eigen::VectorXd::Constant(300, 3.0);
+  Eigen::VectorXd eigen_theta = start;
+  const SolverSummary eigen =
+      SolveLevenbergMarquardt(problem, NormalEquations(DenseLinearAlgebra::kEigen, 1), &eigen_theta);
+  ASSERT_TRUE(eigen.IsSolutionUsable()) << eigen.BriefReport();
+  ASSERT_EQ(eigen.message.find(" 0 rejected"), std::string::npos)
+      << "the start must make LM reject a step: " << eigen.message;
+  Eigen::VectorXd theta = start;
+  const SolverSummary summary =
+      SolveLevenbergMarquardt(problem, NormalEquations(DenseLinearAlgebra::kLapack, 2), &theta);
+  ASSERT_TRUE(summary.IsSolutionUsable()) << summary.BriefReport();
+  // The same accepted / rejected counts, iteration by iteration the same
+  // cost (to 1e-10 relative: both paths round J^T J differently, and 30 LM
+  // iterations amplify that), the same end point.
+  EXPECT_EQ(summary.message.substr(summary.message.find("lapack, ") + 8),
+            eigen.message.substr(eigen.message.find("eigen, ") + 7));
+  ASSERT_EQ(summary.log.size(), eigen.log.size());
+  for (size_t k = 0; k < summary.log.size(); ++k) {
+    EXPECT_NEAR(summary.log[k].cost, eigen.log[k].cost, 1e-10 * eigen.log[k].cost) << k;
+  }
+  EXPECT_LE((theta - eigen_theta).norm(), 1e-8 * eigen_theta.norm());
+  EXPECT_LT(summary.final_cost, 1e-2 * summary.initial_cost);
+  EXPECT_EQ(summary.num_residuals, 900);
+  // The time of forming and factoring J^T J is booked as linear solver time.
+  EXPECT_GT(summary.linear_solver_seconds, 0.0);
+  // J^T J is formed in tiles that do not depend on the thread count: the
+  // same bits on 1 and 2 threads.
+  Eigen::VectorXd one_thread = start;
+  SolveLevenbergMarquardt(problem, NormalEquations(DenseLinearAlgebra::kLapack, 1), &one_thread);
+  EXPECT_EQ(one_thread, theta);
+}
+
+// A singular J^T J (two equal columns): the pivoted Cholesky stops at rank
+// P - 1, and LM still reaches the Eigen path's minimum cost.
+TEST(LevenbergMarquardtTest, TheSquareRootModelHandlesASingularGaussNewtonMatrix) {
+  TanhProblem problem(900, 300, true);
+  Eigen::VectorXd eigen_theta = Eigen::VectorXd::Zero(300), theta = Eigen::VectorXd::Zero(300);
+  const SolverSummary eigen =
+      SolveLevenbergMarquardt(problem, NormalEquations(DenseLinearAlgebra::kEigen, 1), &eigen_theta);
+  const SolverSummary summary =
+      SolveLevenbergMarquardt(problem, NormalEquations(DenseLinearAlgebra::kLapack, 2), &theta);
+  ASSERT_TRUE(summary.IsSolutionUsable()) << summary.BriefReport();
+  EXPECT_NEAR(summary.final_cost, eigen.final_cost, 1e-8 * eigen.final_cost);
+  EXPECT_LT(summary.final_cost, 1e-2 * summary.initial_cost);
 }
 
 TEST(LevenbergMarquardtTest, OptionsValidationAndNames) {
