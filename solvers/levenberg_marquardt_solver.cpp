@@ -117,8 +117,8 @@ class FitProblemBlockCost final : public ceres::CostFunction {
 // root of the Gauss-Newton model instead of r and J (dense_normal_cholesky
 // with LAPACK). Ceres's dense normal Cholesky forms J^T J on one thread with
 // the vector ISA it was compiled for, once per trial step; here J^T J is
-// formed once per Jacobian by BLAS dsyrk on num_threads threads, and Ceres
-// forms the normal equations of a (P + 1) x P matrix instead of N x P.
+// formed once per Jacobian by BLAS on num_threads threads (FormGram), and
+// Ceres forms the normal equations of a (P + 1) x P matrix instead of N x P.
 //
 // With G = J^T J = Pi U^T U Pi^T (LAPACK's pivoted Cholesky, rank k, U k x P)
 // and g = J^T r:
