@@ -142,7 +142,9 @@ class GaussNewtonSquareRootCost final : public ceres::CostFunction {
       : problem_(problem), num_threads_(num_threads), errors_(errors) {
     const int P = problem.NumParameters();
     offsets_.resize(problem.NumBlocks() + 1, 0);
-    for (int b = 0; b < problem.NumBlocks(); ++b) offsets_[b + 1] = offsets_[b] + problem.BlockSize(b);
+    for (int b = 0; b < problem.NumBlocks(); ++b) {
+      offsets_[b + 1] = offsets_[b] + problem.BlockSize(b);
+    }
     set_num_residuals(P + 1);
     mutable_parameter_block_sizes()->push_back(P);
     residuals_.resize(offsets_.back());
@@ -204,7 +206,8 @@ class GaussNewtonSquareRootCost final : public ceres::CostFunction {
         const int ni = std::min(kGramTile, P - i0), nj = std::min(kGramTile, P - j0);
         double* tile = G + i0 + static_cast<std::ptrdiff_t>(j0) * P;
         if (I == J) {
-          cblas_dsyrk(CblasColMajor, CblasUpper, CblasNoTrans, ni, N, 1.0, Jt + i0, P, 0.0, tile, P);
+          cblas_dsyrk(CblasColMajor, CblasUpper, CblasNoTrans, ni, N, 1.0, Jt + i0, P, 0.0, tile,
+                      P);
         } else {
           cblas_dgemm(CblasColMajor, CblasNoTrans, CblasTrans, ni, nj, N, 1.0, Jt + i0, P, Jt + j0,
                       P, 0.0, tile, P);
@@ -255,7 +258,8 @@ class GaussNewtonSquareRootCost final : public ceres::CostFunction {
     for (int l = 0; l < P; ++l) {
       const int column = pivots_[l] - 1;
       for (int j = 0; j <= std::min(l, rank - 1); ++j) {
-        jacobian[static_cast<std::size_t>(j) * P + column] = gram_[static_cast<std::size_t>(l) * P + j];
+        jacobian[static_cast<std::size_t>(j) * P + column] =
+            gram_[static_cast<std::size_t>(l) * P + j];
       }
     }
     normal_equations_seconds_ +=

@@ -222,7 +222,8 @@ class TanhProblem final : public FitProblem {
   bool EvaluateBlock(int block, const double* theta, double* residuals,
                      double* jacobian) const override {
     const int P = NumParameters();
-    const Eigen::VectorXd u = M_.middleRows(block * kRows, kRows) * Eigen::Map<const Eigen::VectorXd>(theta, P);
+    const Eigen::VectorXd u =
+        M_.middleRows(block * kRows, kRows) * Eigen::Map<const Eigen::VectorXd>(theta, P);
     Eigen::Map<Eigen::VectorXd>(residuals, kRows) =
         u.array().tanh().matrix() - b_.segment(block * kRows, kRows);
     if (jacobian) {
@@ -257,8 +258,8 @@ TEST(LevenbergMarquardtTest, TheSquareRootModelTakesCeresSteps) {
   TanhProblem problem(900, 300, false);
   const Eigen::VectorXd start = Eigen::VectorXd::Constant(300, 3.0);
   Eigen::VectorXd eigen_theta = start;
-  const SolverSummary eigen =
-      SolveLevenbergMarquardt(problem, NormalEquations(DenseLinearAlgebra::kEigen, 1), &eigen_theta);
+  const SolverSummary eigen = SolveLevenbergMarquardt(
+      problem, NormalEquations(DenseLinearAlgebra::kEigen, 1), &eigen_theta);
   ASSERT_TRUE(eigen.IsSolutionUsable()) << eigen.BriefReport();
   ASSERT_EQ(eigen.message.find(" 0 rejected"), std::string::npos)
       << "the start must make LM reject a step: " << eigen.message;
@@ -292,8 +293,8 @@ TEST(LevenbergMarquardtTest, TheSquareRootModelTakesCeresSteps) {
 TEST(LevenbergMarquardtTest, TheSquareRootModelHandlesASingularGaussNewtonMatrix) {
   TanhProblem problem(900, 300, true);
   Eigen::VectorXd eigen_theta = Eigen::VectorXd::Zero(300), theta = Eigen::VectorXd::Zero(300);
-  const SolverSummary eigen =
-      SolveLevenbergMarquardt(problem, NormalEquations(DenseLinearAlgebra::kEigen, 1), &eigen_theta);
+  const SolverSummary eigen = SolveLevenbergMarquardt(
+      problem, NormalEquations(DenseLinearAlgebra::kEigen, 1), &eigen_theta);
   const SolverSummary summary =
       SolveLevenbergMarquardt(problem, NormalEquations(DenseLinearAlgebra::kLapack, 2), &theta);
   ASSERT_TRUE(summary.IsSolutionUsable()) << summary.BriefReport();
