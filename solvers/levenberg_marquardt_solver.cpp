@@ -5,13 +5,13 @@
 
 #include <algorithm>
 #include <atomic>
-#include <chrono>
 #include <cmath>
 #include <cstddef>
 #include <limits>
 #include <exception>
 #include <memory>
 #include <mutex>
+#include <utility>
 #include <vector>
 
 #include "integrators/base/errors.hpp"
@@ -138,6 +138,8 @@ class FitProblemBlockCost final : public ceres::CostFunction {
 // num_threads threads taking blocks one at a time.
 class GaussNewtonSquareRootCost final : public ceres::CostFunction {
  public:
+  // The buffers are made here, at their fixed sizes (the caller has checked
+  // N x P and (P + 1) x P against its limit).
   GaussNewtonSquareRootCost(const FitProblem& problem, int num_threads, EvaluationErrors* errors)
       : problem_(problem), num_threads_(num_threads), errors_(errors) {
     const int P = problem.NumParameters();
@@ -148,6 +150,15 @@ class GaussNewtonSquareRootCost final : public ceres::CostFunction {
     set_num_residuals(P + 1);
     mutable_parameter_block_sizes()->push_back(P);
     residuals_.resize(offsets_.back());
+    jacobian_.resize(static_cast<std::size_t>(offsets_.back()) * P);
+    gram_.resize(static_cast<std::size_t>(P) * P);
+    pivots_.resize(P);
+    work_.resize(2 * static_cast<std::size_t>(P));
+    // The upper triangle's tiles (I, J), I <= J, in row-major order.
+    const int num_tiles = (P + kGramTile - 1) / kGramTile;
+    for (int I = 0; I < num_tiles; ++I) {
+      for (int J = I; J < num_tiles; ++J) gram_tiles_.emplace_back(I, J);
+    }
   }
 
   bool Evaluate(double const* const* parameters, double* residuals,
@@ -169,49 +180,35 @@ class GaussNewtonSquareRootCost final : public ceres::CostFunction {
   // r (and J, row-major N x P, when jacobian is non-null) from every block.
   bool EvaluateBlocks(const double* theta, double* jacobian) const {
     const int P = problem_.NumParameters();
-    const int num_blocks = problem_.NumBlocks();
-    std::atomic<int> next{0};
     std::atomic<bool> ok{true};
     // A failed block fails the evaluation: the others are not started (as
     // Ceres does; a trial point far off can make every block slow to fail).
-    ParallelFor(num_threads_, num_threads_, [&](int, int, int) {
-      for (int b = next++; b < num_blocks && ok; b = next++) {
-        double* rows = jacobian ? jacobian + static_cast<std::ptrdiff_t>(offsets_[b]) * P : nullptr;
-        if (!problem_.EvaluateBlock(b, theta, residuals_.data() + offsets_[b], rows)) ok = false;
-      }
+    ParallelForEach(problem_.NumBlocks(), num_threads_, [&](int b) {
+      if (!ok) return;
+      double* rows = jacobian ? jacobian + static_cast<std::ptrdiff_t>(offsets_[b]) * P : nullptr;
+      if (!problem_.EvaluateBlock(b, theta, residuals_.data() + offsets_[b], rows)) ok = false;
     });
     return ok && residuals_.allFinite();
   }
 
-  // The upper triangle of G = J^T J in tiles of kGramTile x kGramTile, each
-  // one single-threaded BLAS call (dsyrk on the diagonal, dgemm above it),
+  // The upper triangle of G = J^T J, one single-threaded BLAS call per
+  // kGramTile x kGramTile tile (dsyrk on the diagonal, dgemm above it),
   // taken by num_threads threads one at a time. The tiles do not depend on
   // the thread count, so neither do the bits; and OpenBLAS's own threads,
   // which spin for a while after each call, never compete with the
   // evaluation threads.
   void FormGram(int P, int N) const {
-    constexpr int kGramTile = 128;
-    const int num_tiles = (P + kGramTile - 1) / kGramTile;
-    const int num_pairs = num_tiles * (num_tiles + 1) / 2;
     const double* Jt = jacobian_.data();
-    double* G = gram_.data();
-    std::atomic<int> next{0};
-    ParallelFor(num_threads_, num_threads_, [&](int, int, int) {
-      for (int k = next++; k < num_pairs; k = next++) {
-        // Pair k in row-major order of the upper triangle: (I, J), I <= J.
-        int I = 0, row_start = 0;
-        while (k >= row_start + num_tiles - I) row_start += num_tiles - I++;
-        const int J = I + (k - row_start);
-        const int i0 = I * kGramTile, j0 = J * kGramTile;
-        const int ni = std::min(kGramTile, P - i0), nj = std::min(kGramTile, P - j0);
-        double* tile = G + i0 + static_cast<std::ptrdiff_t>(j0) * P;
-        if (I == J) {
-          cblas_dsyrk(CblasColMajor, CblasUpper, CblasNoTrans, ni, N, 1.0, Jt + i0, P, 0.0, tile,
-                      P);
-        } else {
-          cblas_dgemm(CblasColMajor, CblasNoTrans, CblasTrans, ni, nj, N, 1.0, Jt + i0, P, Jt + j0,
-                      P, 0.0, tile, P);
-        }
+    ParallelForEach(static_cast<int>(gram_tiles_.size()), num_threads_, [&](int k) {
+      const auto [I, J] = gram_tiles_[k];
+      const int i0 = I * kGramTile, j0 = J * kGramTile;
+      const int ni = std::min(kGramTile, P - i0), nj = std::min(kGramTile, P - j0);
+      double* tile = gram_.data() + i0 + static_cast<std::ptrdiff_t>(j0) * P;
+      if (I == J) {
+        cblas_dsyrk(CblasColMajor, CblasUpper, CblasNoTrans, ni, N, 1.0, Jt + i0, P, 0.0, tile, P);
+      } else {
+        cblas_dgemm(CblasColMajor, CblasNoTrans, CblasTrans, ni, nj, N, 1.0, Jt + i0, P, Jt + j0,
+                    P, 0.0, tile, P);
       }
     });
   }
@@ -227,18 +224,14 @@ class GaussNewtonSquareRootCost final : public ceres::CostFunction {
   bool EvaluateModel(const double* theta, double* residuals, double* jacobian) const {
     const int P = problem_.NumParameters();
     const int N = offsets_.back();
-    jacobian_.resize(static_cast<std::size_t>(N) * P);
     if (!EvaluateBlocks(theta, jacobian_.data())) return false;
-    const auto start = std::chrono::steady_clock::now();
+    const Stopwatch stopwatch;
     // Column-major, the row-major N x P Jacobian is J^T (P x N): G = J^T J
     // in the upper triangle, g = J^T r.
-    gram_.resize(static_cast<std::size_t>(P) * P);
     FormGram(P, N);
     Eigen::VectorXd g(P);
     cblas_dgemv(CblasColMajor, CblasNoTrans, P, N, 1.0, jacobian_.data(), P, residuals_.data(), 1,
                 0.0, g.data(), 1);
-    pivots_.resize(P);
-    work_.resize(2 * static_cast<std::size_t>(P));
     int rank = 0, info = 0;
     const double tolerance = -1.0;  // LAPACK's default: P eps max diag(G)
     dpstrf_("U", &P, gram_.data(), &P, pivots_.data(), &rank, &tolerance, work_.data(), &info, 1);
@@ -262,15 +255,17 @@ class GaussNewtonSquareRootCost final : public ceres::CostFunction {
             gram_[static_cast<std::size_t>(l) * P + j];
       }
     }
-    normal_equations_seconds_ +=
-        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    normal_equations_seconds_ += stopwatch.Seconds();
     return std::isfinite(residuals[P]) && y.allFinite();
   }
+
+  static constexpr int kGramTile = 128;
 
   const FitProblem& problem_;
   int num_threads_;
   EvaluationErrors* errors_;
   std::vector<int> offsets_;  // block b: rows [offsets_[b], offsets_[b + 1])
+  std::vector<std::pair<int, int>> gram_tiles_;
   mutable Eigen::VectorXd residuals_;
   mutable std::vector<double> jacobian_, gram_, work_;
   mutable std::vector<int> pivots_;

@@ -1,10 +1,13 @@
 #pragma once
-// Static partition of [0, n) into contiguous chunks, one per thread.
+// ParallelFor: a static partition of [0, n) into contiguous chunks, one per
+// thread. ParallelForEach: the threads take the indices of [0, n) one at a
+// time (for work items of very different cost).
 //
 // Each index is processed by exactly one call and results are written per
 // index, so outputs are bit-identical for any thread count. The first
 // exception thrown by a worker is rethrown on the calling thread.
 #include <algorithm>
+#include <atomic>
 #include <exception>
 #include <mutex>
 #include <thread>
@@ -38,6 +41,16 @@ void ParallelFor(int n, int num_threads, Body&& body) {
   }
   for (auto& thread : threads) thread.join();
   if (error) std::rethrow_exception(error);
+}
+
+// body(index) for every index of [0, n), on num_threads threads that take
+// the next index as they finish one.
+template <typename Body>
+void ParallelForEach(int n, int num_threads, Body&& body) {
+  std::atomic<int> next{0};
+  ParallelFor(num_threads, num_threads, [&](int, int, int) {
+    for (int i = next++; i < n; i = next++) body(i);
+  });
 }
 
 }  // namespace diffeoflow

@@ -84,7 +84,7 @@ DPI = 72
 BARE_METHOD_KEYS = ("field", "solver", "integrator", "loss")
 VERDICTS = ("certified", "checked", "violated", "none")
 # matplotlib's default cycle without its grey, which the demonstrations
-# use: method m is drawn in PALETTE[m % 9].
+# use: method m is drawn in PALETTE[m % len(PALETTE)].
 PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
            "#8c564b", "#e377c2", "#bcbd22", "#17becf")
 DEMO_GREY = "#9a9a9a"
