@@ -250,7 +250,7 @@ const std::map<std::string, KeyHandler>& Handlers() {
                [](const C& c) { return c.LearnA(); })},
       {"trajectory_weight",
        RealKey(DIFFEOFLOW_MEMBER(trajectory_weight), 0.0, false,
-               "weight of the trajectory loss added to the velocity or latent loss (0: none; unset: 1 for rff + lm "
+               "weight of the trajectory loss added to the velocity or latent loss (0: none; unset: 3 for rff + lm "
                "+ velocity, else 0)",
                std::numeric_limits<double>::max(), [](const C& c) { return c.TrajectoryWeight(); })},
       {"goal_weight",
@@ -306,7 +306,9 @@ const std::map<std::string, KeyHandler>& Handlers() {
                          "Levenberg-Marquardt (Ceres) or Adam")},
       {"warm_start", TextKey(DIFFEOFLOW_MEMBER(warm_start), "ridge|none|FILE", "ridge | none | a model file")},
       {"ridge_lambda", RealKey(DIFFEOFLOW_MEMBER(ridge_lambda), 0.0, false, "ridge regularisation weight")},
-      {"iterations", IntKey(DIFFEOFLOW_MEMBER(iterations), 0, kMaxIterations, "LM iterations")},
+      {"iterations", IntKey(DIFFEOFLOW_MEMBER(iterations), 0, kMaxIterations,
+                            "LM iterations (unset: 40 for rff + lm + velocity, else 20)",
+                            [](const C& c) { return c.Iterations(); })},
       {"linear_solver",
        EnumKey(DIFFEOFLOW_MEMBER(linear_solver), "LM linear solver")},
       {"dense_linear_algebra",
@@ -420,10 +422,12 @@ bool CombinedByDefault(const FitConfig& config) {
 
 int FitConfig::Features() const { return features.value_or(field == FieldType::kRff ? 300 : 900); }
 
+int FitConfig::Iterations() const { return iterations.value_or(CombinedByDefault(*this) ? 40 : 20); }
+
 double FitConfig::Width() const { return width.value_or(CombinedByDefault(*this) ? 120.0 : 60.0); }
 
 double FitConfig::TrajectoryWeight() const {
-  return trajectory_weight.value_or(CombinedByDefault(*this) ? 1.0 : 0.0);
+  return trajectory_weight.value_or(CombinedByDefault(*this) ? 3.0 : 0.0);
 }
 
 double FitConfig::GoalWeight() const {

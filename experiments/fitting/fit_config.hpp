@@ -155,7 +155,7 @@ struct FitConfig {
   // the path of a model file
   std::string warm_start = "ridge";
   double ridge_lambda = 1e-2;
-  int iterations = 20;                  // lm
+  std::optional<int> iterations;        // lm; unset, Iterations()
   LinearSolverType linear_solver = LinearSolverType::kDenseNormalCholesky;
   // lm: auto (lapack when the loaded BLAS is OpenBLAS, else eigen) | eigen |
   // lapack
@@ -181,13 +181,15 @@ struct FitConfig {
   // (results/invertibility_k8).
   double Tikhonov() const;
   // The defaults of the plain fit (the studies: results/accuracy,
-  // accuracy_combined_m300 and accuracy_default). For an RFF field fitted by
-  // LM with the velocity loss, unless set: m = 300 features, kernel width
-  // l = 120, the trajectory loss added with weight 1 and its last samples
-  // with goal_weight 50, and A learned; otherwise m = 900, l = 60, no
-  // trajectory term, goal_weight 0, and A learned only when a trajectory
-  // term is there (the combinations the studies measured).
+  // accuracy_combined_m300, accuracy_default and accuracy_weight_iterations).
+  // For an RFF field fitted by LM with the velocity loss, unless set: kernel
+  // width l = 120, 40 LM iterations, the trajectory loss added with weight 3
+  // and its last samples with goal_weight 50, and A learned; otherwise
+  // l = 60, 20 LM iterations, no trajectory term, goal_weight 0, and A
+  // learned only when a trajectory term is there (the combinations the
+  // studies measured). m = 300 features for RFF, 900 for IGK.
   int Features() const;
+  int Iterations() const;
   double Width() const;
   double TrajectoryWeight() const;
   double GoalWeight() const;

@@ -92,7 +92,7 @@ SolverSummary SolveFromCurrent(const FitConfig& config, const DemonstrationSet& 
   }
   SolverOptions options;
   options.type = config.solver;
-  options.levenberg_marquardt.max_iterations = config.iterations;
+  options.levenberg_marquardt.max_iterations = config.Iterations();
   options.levenberg_marquardt.linear_solver = config.linear_solver;
   options.levenberg_marquardt.dense_linear_algebra = config.dense_linear_algebra;
   options.levenberg_marquardt.initial_trust_region_radius = config.initial_trust_region_radius;

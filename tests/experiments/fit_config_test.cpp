@@ -117,10 +117,11 @@ TEST(FitConfigTest, EveryKeySetsItsOwnValueAndNoOther) {
     EXPECT_EQ(changed.at(key), other.at(key)) << key;
     // Keys whose default follows another key's value.
     const std::map<std::string, std::set<std::string>> follows = {
-        {"field", {"tikhonov", "features", "width", "trajectory_weight", "goal_weight", "learn_a"}},
+        {"field",
+         {"tikhonov", "features", "width", "iterations", "trajectory_weight", "goal_weight", "learn_a"}},
         {"demos", {"shape"}},
-        {"solver", {"width", "trajectory_weight", "goal_weight", "learn_a"}},
-        {"loss", {"width", "trajectory_weight", "goal_weight", "learn_a"}},
+        {"solver", {"width", "iterations", "trajectory_weight", "goal_weight", "learn_a"}},
+        {"loss", {"width", "iterations", "trajectory_weight", "goal_weight", "learn_a"}},
         {"trajectory_weight", {"goal_weight", "learn_a"}}};
     for (const auto& [name, default_value] : defaults) {
       if (name == key || (follows.count(key) && follows.at(key).count(name))) continue;
@@ -158,21 +159,22 @@ TEST(FitConfigTest, PlainFitDefaultsFollowFieldSolverAndLoss) {
     for (const auto& [key, value] : keys) config.SetKey(key, value);
     const auto map = config.ToMap();
     return map.at("features") + " " + map.at("width") + " " + map.at("trajectory_weight") + " " +
-           map.at("goal_weight") + " " + map.at("learn_a");
+           map.at("goal_weight") + " " + map.at("learn_a") + " " + map.at("iterations");
   };
-  EXPECT_EQ(resolved({}), "300 120 1 50 true");
-  EXPECT_EQ(resolved({{"field", "igk"}}), "900 60 0 0 false");
-  EXPECT_EQ(resolved({{"solver", "adam"}}), "300 60 0 0 false");
-  EXPECT_EQ(resolved({{"loss", "latent"}}), "300 60 0 0 false");
-  EXPECT_EQ(resolved({{"loss", "trajectory"}}), "300 60 0 0 false");
-  EXPECT_EQ(resolved({{"trajectory_weight", "0"}}), "300 120 0 0 false");
+  EXPECT_EQ(resolved({}), "300 120 3 50 true 40");
+  EXPECT_EQ(resolved({{"field", "igk"}}), "900 60 0 0 false 20");
+  EXPECT_EQ(resolved({{"solver", "adam"}}), "300 60 0 0 false 20");
+  EXPECT_EQ(resolved({{"loss", "latent"}}), "300 60 0 0 false 20");
+  EXPECT_EQ(resolved({{"loss", "trajectory"}}), "300 60 0 0 false 20");
+  EXPECT_EQ(resolved({{"trajectory_weight", "0"}}), "300 120 0 0 false 40");
   // Set, a key holds whatever the others say, in either order.
-  EXPECT_EQ(resolved({{"features", "900"}, {"learn_a", "false"}}), "900 120 1 50 false");
-  EXPECT_EQ(resolved({{"width", "60"}, {"goal_weight", "0"}}), "300 60 1 0 true");
-  EXPECT_EQ(resolved({{"trajectory_weight", "2"}, {"field", "igk"}}), "900 60 2 0 true");
-  EXPECT_EQ(resolved({{"field", "igk"}, {"trajectory_weight", "2"}}), "900 60 2 0 true");
+  EXPECT_EQ(resolved({{"features", "900"}, {"learn_a", "false"}}), "900 120 3 50 false 40");
+  EXPECT_EQ(resolved({{"width", "60"}, {"goal_weight", "0"}}), "300 60 3 0 true 40");
+  EXPECT_EQ(resolved({{"trajectory_weight", "2"}, {"field", "igk"}}), "900 60 2 0 true 20");
+  EXPECT_EQ(resolved({{"field", "igk"}, {"trajectory_weight", "2"}}), "900 60 2 0 true 20");
   EXPECT_EQ(resolved({{"field", "igk"}, {"width", "30"}, {"goal_weight", "5"}, {"trajectory_weight", "1"}}),
-            "900 30 1 5 true");
+            "900 30 1 5 true 20");
+  EXPECT_EQ(resolved({{"iterations", "7"}, {"solver", "adam"}}), "300 60 0 0 false 7");
   // The trajectory loss alone is valid with the defaults; adding R3 to it is not.
   FitConfig trajectory;
   trajectory.SetKey("loss", "trajectory");
