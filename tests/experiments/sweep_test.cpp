@@ -286,15 +286,15 @@ TEST(SweepTableTest, ColumnsNewerThanTheReferenceAreDefaultKeysOrMetrics) {
   };
   // A reference made before the key existed: the table must hold the value
   // that did what the code did then (0, no trajectory term), not today's
-  // default (1 for this RFF + LM + velocity config).
+  // default (3 for this RFF + LM + velocity config).
   const Table older = without(table, "trajectory_weight");
-  ASSERT_EQ(table.rows[0][table.Column("trajectory_weight")], "1");
+  ASSERT_EQ(table.rows[0][table.Column("trajectory_weight")], "3");
   Table neutral = table;
   for (auto& row : neutral.rows) row[neutral.Column("trajectory_weight")] = "0";
   EXPECT_TRUE(CompareTables(neutral, older).empty());
   EXPECT_EQ(CompareTables(table, older).size(), table.rows.size());
   Table changed = neutral;
-  changed.rows[1][changed.Column("trajectory_weight")] = "3";
+  changed.rows[1][changed.Column("trajectory_weight")] = "2";
   const auto differences = CompareTables(changed, older);
   ASSERT_EQ(differences.size(), 1u);
   EXPECT_NE(differences[0].find("trajectory_weight"), std::string::npos);
