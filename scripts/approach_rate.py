@@ -12,6 +12,7 @@ growing towards the goal arrive in finite time, which no such model can
 follow to the end.
 """
 import argparse
+import sys
 
 import numpy as np
 
@@ -39,20 +40,29 @@ def main():
     parser.add_argument("data_dir")
     parser.add_argument("shapes", nargs="*")
     args = parser.parse_args()
+    try:
+        print_table(args)
+    except diffeoflow.InputError as error:
+        sys.exit(f"approach_rate.py: {error}")
+
+
+def print_table(args):
+    """Reads every shape first, so that bad input prints no half table."""
     shapes = args.shapes or [n for n in diffeoflow.lasa.names() if n != "synthetic"
                              and not diffeoflow.lasa.load(n, args.data_dir).multi_pattern]
-
+    rows = []
+    for shape in shapes:
+        demos = diffeoflow.lasa.load(shape, args.data_dir)
+        distance, rate = approach_profile(demos.demos, np.asarray(demos.goal))
+        duration = np.mean([demo.t[-1] for demo in demos.demos])
+        rows.append([shape, f"{duration:.2f}"] + [f"{v:.3f}" for v in distance]
+                    + [f"{v:.1f}" for v in rate])
     percents = [f"{round(100 * f)}%" for f in FRACTIONS]
     header = ["shape", "demo duration"] + [f"distance at {p}" for p in percents] \
         + [f"rate at {p}" for p in percents]
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
-    for shape in shapes:
-        demos = diffeoflow.lasa.load(shape, args.data_dir)
-        distance, rate = approach_profile(demos.demos, np.asarray(demos.goal))
-        duration = np.mean([demo.t[-1] for demo in demos.demos])
-        cells = [shape, f"{duration:.2f}"] + [f"{v:.3f}" for v in distance] \
-            + [f"{v:.1f}" for v in rate]
+    for cells in rows:
         print("| " + " | ".join(cells) + " |")
 
 
