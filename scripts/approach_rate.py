@@ -48,11 +48,12 @@ def main():
 
 def print_table(args):
     """Reads every shape first, so that bad input prints no half table."""
-    shapes = args.shapes or [n for n in diffeoflow.lasa.names() if n != "synthetic"
-                             and not diffeoflow.lasa.load(n, args.data_dir).multi_pattern]
+    names = args.shapes or [n for n in diffeoflow.lasa.names() if n != "synthetic"]
+    loaded = [(name, diffeoflow.lasa.load(name, args.data_dir)) for name in names]
+    if not args.shapes:
+        loaded = [(name, demos) for name, demos in loaded if not demos.multi_pattern]
     rows = []
-    for shape in shapes:
-        demos = diffeoflow.lasa.load(shape, args.data_dir)
+    for shape, demos in loaded:
         distance, rate = approach_profile(demos.demos, np.asarray(demos.goal))
         duration = np.mean([demo.t[-1] for demo in demos.demos])
         rows.append([shape, f"{duration:.2f}"] + [f"{v:.3f}" for v in distance]
