@@ -193,6 +193,9 @@ bool NewtonOnBranch(GridWorker& w, double relative_tolerance, int* corrections, 
 
 // The continuation rollout of section 3 from w.x, where w.z = d(w.x) and w.J
 // are already evaluated; the end point is left in w.x (and w.z, w.J).
+// It follows z* + exp(-A t) e0 also for a model with the latent rate: the
+// path is the same, and as s >= 1 the model is at least as far along it at
+// every time, so reaching the goal here within the rollout time implies it.
 void ContinuationRollout(const CertificateOptions& options, double rollout_time,
                          const Eigen::VectorXd& goal, GridWorker& w, PointResult* result) {
   const Eigen::VectorXd& z_star = w.system.LatentGoal();
@@ -291,7 +294,9 @@ void ContinuationRollout(const CertificateOptions& options, double rollout_time,
 
 // f at w.x from the w.z, w.J that go with it; NaN where J is singular.
 double SpeedAtCurrentPoint(GridWorker& w) {
-  w.e.noalias() = w.system.model().latent.A() * (w.z - w.system.LatentGoal());
+  const LatentDynamics& latent = w.system.model().latent;
+  w.target = w.z - w.system.LatentGoal();  // scratch: the rollout is over
+  w.e.noalias() = latent.Rate(w.target) * latent.A() * w.target;
   double det = 0.0;
   if (!w.Solve(w.e, &det)) return std::numeric_limits<double>::quiet_NaN();
   return w.step.norm();

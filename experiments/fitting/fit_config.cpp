@@ -248,6 +248,10 @@ const std::map<std::string, KeyHandler>& Handlers() {
        BoolKey(DIFFEOFLOW_MEMBER(learn_a),
                "learn the latent matrix A = L L^T + eps I (unset: true with a trajectory term)",
                [](const C& c) { return c.LearnA(); })},
+      {"latent_rate",
+       EnumKey(DIFFEOFLOW_MEMBER(latent_rate),
+               "constant (zdot = -A (z - z*)) | learned (zdot = -s(z) A (z - z*), s = 1 + c exp(-|z - z*|^2 / "
+               "(2 rho^2)) with c, rho fitted: a faster approach near the goal; lm, loss velocity or trajectory)")},
       {"trajectory_weight",
        RealKey(DIFFEOFLOW_MEMBER(trajectory_weight), 0.0, false,
                "weight of the trajectory loss added to the velocity or latent loss (0: none; unset: 3 for rff + lm "
@@ -492,6 +496,9 @@ void FitConfig::Validate() const {
   if (TrajectoryWeight() > 0.0 && loss == Loss::kTrajectory) {
     throw InputError("trajectory_weight adds the trajectory loss to the velocity or latent loss; "
                      "with loss = trajectory leave it at 0");
+  }
+  if (latent_rate == LatentRate::kLearned && (solver != SolverType::kLevenbergMarquardt || loss == Loss::kLatent)) {
+    throw InputError("latent_rate = learned needs solver = lm and loss = velocity or trajectory");
   }
   if (GoalWeight() > 0.0 && loss != Loss::kTrajectory && !(TrajectoryWeight() > 0.0)) {
     throw InputError("goal_weight weights the trajectory loss's last samples: it needs loss = "

@@ -47,6 +47,16 @@ struct EnumNames<StepsRule> {
       {{StepsRule::kFixed, "fixed"}, {StepsRule::kBound, "bound"}}};
 };
 
+// The latent system's rate (FitConfig::latent_rate): zdot = -A (z - z*), or
+// -s(z) A (z - z*) with s learned (problems/model/natural_gradient_system.hpp).
+enum class LatentRate { kConstant, kLearned };
+template <>
+struct EnumNames<LatentRate> {
+  static constexpr std::string_view kWhat = "latent_rate";
+  static constexpr std::array<std::pair<LatentRate, std::string_view>, 2> kValues = {
+      {{LatentRate::kConstant, "constant"}, {LatentRate::kLearned, "learned"}}};
+};
+
 // The generalisation check after a fit (FitConfig::holdout).
 enum class Holdout { kNone, kLeaveOneOut };
 template <>
@@ -96,6 +106,9 @@ struct FitConfig {
   Loss loss = Loss::kVelocity;
   // Learn A = L L^T + eps I; unset, LearnA().
   std::optional<bool> learn_a;
+  // learned: the latent rate s(z) = 1 + c exp(-|z - z*|^2 / (2 rho^2)) with
+  // c and rho fitted (solver lm, loss velocity or trajectory).
+  LatentRate latent_rate = LatentRate::kConstant;
   // Weight of the trajectory loss R3 added to the velocity (or latent) loss;
   // 0: the loss alone (problems/losses/demonstration_fit_problem.hpp); unset,
   // TrajectoryWeight().

@@ -383,6 +383,29 @@ nlohmann::json LeaveOneOut(const FitConfig& config, const DemonstrationSet& demo
   return {{"per_demo", per_demo}, {"mean", MeanMetrics(metrics)}};
 }
 
+// The learned rate starts at s = 2 on the goal, over a latent radius of a
+// twentieth of the demos' mean latent distance from it at their starts:
+// there, at the end of each path, the demonstrations close in on the goal
+// faster than A's slowest mode.
+void EnableLatentRate(const DemonstrationSet& demos, Model* model) {
+  const int d = demos.Dim();
+  const int n = static_cast<int>(demos.demos.size());
+  Eigen::MatrixXd points(d, n + 1);
+  for (int k = 0; k < n; ++k) points.col(k) = demos.demos[static_cast<size_t>(k)].x.col(0);
+  points.col(n) = model->goal;
+  FlowRequest request;
+  request.jacobian = false;
+  FlowOutputs out;
+  MakeFlow(model->flow, 1)->Evaluate(*model->field, points, request, &out);
+  double distance = 0.0;
+  for (int k = 0; k < n; ++k) distance += (out.z.col(k) - out.z.col(n)).norm() / n;
+  if (!(distance > 0.0) || !std::isfinite(distance)) {
+    throw NumericalError("latent_rate = learned: the demos' starts map onto the goal (mean latent distance " +
+                         std::to_string(distance) + ")");
+  }
+  model->latent.EnableRate(1.0, distance / 20.0);
+}
+
 // The grids are per_dim^d points: a size that was harmless at d = 2 can be
 // out of reach at d = 3 or 4, so each is checked against the data's d,
 // naming the key, before anything is allocated.
@@ -461,6 +484,7 @@ FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations, cons
     }
     model.field->SetParameters(start_model.field->Parameters());
   }
+  if (config.latent_rate == LatentRate::kLearned) EnableLatentRate(demos, &model);
   const bool barrier = config.solver != SolverType::kRidge && config.collocation.HasBarrier();
   FitConfig first_fit = config;
   if (barrier && config.barrier_schedule == BarrierSchedule::kOnDemand) {

@@ -1,5 +1,7 @@
 #include "problems/losses/latent_term.hpp"
 
+#include <stdexcept>
+
 namespace diffeoflow {
 
 void LatentTerm::EvaluateBlock(int block, const TermInput& input, double* residuals,
@@ -7,6 +9,7 @@ void LatentTerm::EvaluateBlock(int block, const TermInput& input, double* residu
   const PointRange& range = x_.Range(block);
   const VectorField& field = *input.field;
   const LatentDynamics& latent = *input.latent;
+  if (latent.has_rate()) throw std::invalid_argument("LatentTerm: the latent loss has no latent rate");
   const int d = field.Dim();
   const int n = range.count;
   const int P_field = field.NumParameters();

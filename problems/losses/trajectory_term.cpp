@@ -43,11 +43,17 @@ void TrajectoryTerm::EvaluateBlock(int block, const TermInput& input, double* re
   const Eigen::VectorXd z0 = anchor_out.z.col(0);
   const Eigen::VectorXd z_star = anchor_out.z.col(1);
 
+  // With the latent rate, each sample sits at its path time tau_j >= t_j.
+  const Eigen::VectorXd e0 = z0 - z_star;
+  Eigen::MatrixXd dtau_de0, dtau_dlatent;
+  const bool rate = latent.has_rate();
+  const Eigen::VectorXd tau = latent.PathTimes(e0, demonstration.t, rate && jacobian ? &dtau_de0 : nullptr,
+                                               rate && jacobian ? &dtau_dlatent : nullptr);
   Eigen::MatrixXd w(d, n);
   std::vector<Eigen::MatrixXd> propagators(n);
   for (int j = 0; j < n; ++j) {
-    propagators[j] = latent.Propagator(demonstration.t[j]);
-    w.col(j) = z_star + propagators[j] * (z0 - z_star);
+    propagators[j] = latent.Propagator(tau[j]);
+    w.col(j) = z_star + propagators[j] * e0;
   }
   const Eigen::MatrixXd x_hat = flow_.Inverse(field, w);
   Eigen::Map<Eigen::MatrixXd> r(residuals, d, n);
@@ -65,16 +71,23 @@ void TrajectoryTerm::EvaluateBlock(int block, const TermInput& input, double* re
   jacobian->setZero(d * n, P_field + P_latent);
   const Eigen::MatrixXd dz0 = anchor_out.dz_dtheta.middleRows(0, d);
   const Eigen::MatrixXd dz_star = anchor_out.dz_dtheta.middleRows(d, d);
-  const Eigen::VectorXd e0 = z0 - z_star;
+  const Eigen::MatrixXd de0 = dz0 - dz_star;
+  const int P_matrix = latent.NumMatrixParameters();
   Eigen::MatrixXd dw(d, P_field + P_latent);
   for (int j = 0; j < n; ++j) {
     const Eigen::MatrixXd J = Eigen::Map<const Eigen::MatrixXd>(out.J.col(j).data(), d, d);
-    dw.leftCols(P_field) = dz_star + propagators[j] * (dz0 - dz_star);
+    dw.leftCols(P_field) = dz_star + propagators[j] * de0;
     dw.leftCols(P_field) -= out.dz_dtheta.middleRows(d * j, d);
-    if (P_latent > 0) {
-      const std::vector<Eigen::MatrixXd> dpropagator =
-          latent.PropagatorDerivatives(demonstration.t[j]);
-      for (int k = 0; k < P_latent; ++k) dw.col(P_field + k) = dpropagator[k] * e0;
+    dw.rightCols(P_latent).setZero();
+    if (P_matrix > 0) {
+      const std::vector<Eigen::MatrixXd> dpropagator = latent.PropagatorDerivatives(tau[j]);
+      for (int k = 0; k < P_matrix; ++k) dw.col(P_field + k) = dpropagator[k] * e0;
+    }
+    if (rate) {
+      // w_j moves along its path as tau_j changes: dw/dtau = -A exp(-A tau_j) e0.
+      const Eigen::VectorXd dw_dtau = -latent.A() * (propagators[j] * e0);
+      dw.leftCols(P_field).noalias() += dw_dtau * (dtau_de0.col(j).transpose() * de0);
+      dw.rightCols(P_latent).noalias() += dw_dtau * dtau_dlatent.col(j).transpose();
     }
     jacobian->middleRows(d * j, d) =
         (j == n - 1 ? scale * end_scale : scale) * J.partialPivLu().solve(dw);

@@ -1,6 +1,7 @@
 #include "problems/losses/velocity_term.hpp"
 
 #include <Eigen/LU>
+#include <stdexcept>
 #include <utility>
 
 #include "problems/model/natural_gradient_system.hpp"
@@ -108,6 +109,9 @@ class VelocityTerm::Sweep final : public PointSweep {
 std::unique_ptr<PointSweep> VelocityTerm::NewSweep(const std::vector<int>& blocks,
                                                    const TermInput& input,
                                                    int num_threads) const {
+  if (input.latent->has_rate()) {
+    throw std::invalid_argument("VelocityTerm: the adjoint gradient does not cover the latent rate");
+  }
   return std::make_unique<Sweep>(*this, blocks, input, num_threads);
 }
 

@@ -45,7 +45,8 @@ void LearnedSystem::VelocityInDataUnits(const double* x_data, double* f_data) {
 void LearnedSystem::Velocity(const double* x, double* f) {
   const int d = Dim();
   Map(x, z_.data(), J_.data());
-  e_.noalias() = model_.latent.A() * (z_ - z_star_);
+  z_ -= z_star_;
+  e_.noalias() = model_.latent.Rate(z_) * model_.latent.A() * z_;
   Eigen::Map<Eigen::VectorXd> velocity(f, d);
   if (d == 2) {
     // Closed-form 2x2 inverse: the common case, and cheaper than an LU.

@@ -2,8 +2,9 @@
 // The public header for controllers: load a fitted model file and query the
 // learned system at one state,
 //
-//   f(x) = -J(x)^-1 A (d(x) - z*),   z = d(x),
+//   f(x) = -s(e) J(x)^-1 A e,   e = d(x) - z*,
 //
+// (s = 1 unless the model has the latent rate, natural_gradient_system.hpp),
 // in the model's normalised coordinates (Normalisation maps them to dataset
 // units: x_data = (x + 0.5) (max - min) + min, xdot_data = xdot (max - min)),
 // or in those units (VelocityInDataUnits: the file's units for a model

@@ -202,7 +202,8 @@ std::unique_ptr<VectorField> FieldFromJson(const json& node) {
 json Model::ToJson() const {
   json out;
   out["format"] = "diffeoflow-model";
-  out["version"] = kModelFormatVersion;
+  // Version 1 files stay version 1; the rate needs a reader that knows it.
+  out["version"] = latent.has_rate() ? kModelFormatVersion : kModelFormatVersionWithoutRate;
   out["dim"] = field->Dim();
   out["shape"] = shape;
   out["field"] = FieldToJson(*field);
@@ -214,6 +215,7 @@ json Model::ToJson() const {
   out["latent"] = {{"learnable", latent.learnable()},
                    {"eps", latent.eps()},
                    {"L", MatrixToJson(latent.L())}};
+  if (latent.has_rate()) out["latent"]["rate"] = {{"c", latent.rate_c()}, {"rho", latent.rate_rho()}};
   out["goal"] = VectorToJson(goal);
   out["normalisation"] = {{"min", VectorToJson(normalisation.min)},
                           {"max", VectorToJson(normalisation.max)}};
@@ -226,9 +228,9 @@ Model Model::FromJson(const json& node, const std::string& source) {
     const Reader root(node, "");
     if (root.At("format").String() != "diffeoflow-model") root.At("format").Fail("'diffeoflow-model'");
     const long long version = root.At("version").Integer(0, std::numeric_limits<int>::max());
-    if (version != kModelFormatVersion) {
-      root.At("version").Fail("version " + std::to_string(kModelFormatVersion) + ", got " +
-                              std::to_string(version));
+    if (version != kModelFormatVersion && version != kModelFormatVersionWithoutRate) {
+      root.At("version").Fail("version " + std::to_string(kModelFormatVersionWithoutRate) + " or " +
+                              std::to_string(kModelFormatVersion) + ", got " + std::to_string(version));
     }
     Model model;
     model.shape = root.At("shape").String();
@@ -258,6 +260,19 @@ Model Model::FromJson(const json& node, const std::string& source) {
       model.latent = LatentDynamics(d);
     }
     if (model.latent.Dim() != d) latent.At("L").Fail("a " + std::to_string(d) + " x " + std::to_string(d) + " matrix");
+    if (latent.Has("rate")) {
+      if (version == kModelFormatVersionWithoutRate) {
+        latent.At("rate").Fail("no rate in a version " + std::to_string(version) + " file");
+      }
+      const Reader rate = latent.At("rate");
+      const double c = rate.At("c").Real();
+      const double rho = rate.At("rho").Real();
+      if (!(c > 0.0 && c <= LatentDynamics::kMaxRateC)) rate.At("c").Fail("a number in (0, 1e6]");
+      if (!(rho > 0.0)) rate.At("rho").Fail("a positive number");
+      model.latent.EnableRate(c, rho);
+    } else if (version == kModelFormatVersion) {
+      latent.At("rate");  // names the missing key
+    }
 
     model.goal = root.At("goal").Vector(kMaxDim);
     model.normalisation.min = root.At("normalisation").At("min").Vector(kMaxDim);

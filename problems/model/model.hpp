@@ -37,7 +37,11 @@
 
 namespace diffeoflow {
 
-constexpr int kModelFormatVersion = 1;
+// Files of models with the latent rate are version 2 (latent.rate: c, rho);
+// every other model is written as version 1, which readers before the rate
+// also read.
+constexpr int kModelFormatVersion = 2;
+constexpr int kModelFormatVersionWithoutRate = 1;
 
 // The fields a model can hold (their VectorField::Name()).
 enum class FieldType { kRff, kIgk, kMlp };

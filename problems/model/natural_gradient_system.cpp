@@ -27,29 +27,157 @@ void LatentDynamics::UpdateA() {
   A_ = L_ * L_.transpose() + eps_ * Eigen::MatrixXd::Identity(d, d);
 }
 
-int LatentDynamics::NumParameters() const {
+int LatentDynamics::NumMatrixParameters() const {
   const int d = Dim();
   return learnable_ ? d * (d + 1) / 2 : 0;
 }
 
-Eigen::VectorXd LatentDynamics::Parameters() const {
-  Eigen::VectorXd l(NumParameters());
-  if (!learnable_) return l;
-  int k = 0;
-  for (int c = 0; c < Dim(); ++c)
-    for (int r = c; r < Dim(); ++r) l[k++] = L_(r, c);
-  return l;
+void LatentDynamics::EnableRate(double c, double rho) {
+  if (!(c > 0.0 && c <= kMaxRateC) || !(rho > 0.0) || !std::isfinite(rho)) {
+    throw std::invalid_argument("LatentDynamics::EnableRate: c must be in (0, 1e6] and rho positive and finite");
+  }
+  has_rate_ = true;
+  log_c_ = std::log(c);
+  log_rho_ = std::log(rho);
 }
 
-void LatentDynamics::SetParameters(const Eigen::Ref<const Eigen::VectorXd>& l_entries) {
-  if (l_entries.size() != NumParameters()) {
+Eigen::VectorXd LatentDynamics::Parameters() const {
+  Eigen::VectorXd parameters(NumParameters());
+  int k = 0;
+  if (learnable_) {
+    for (int c = 0; c < Dim(); ++c)
+      for (int r = c; r < Dim(); ++r) parameters[k++] = L_(r, c);
+  }
+  if (has_rate_) {
+    parameters[k++] = log_c_;
+    parameters[k++] = log_rho_;
+  }
+  return parameters;
+}
+
+void LatentDynamics::SetParameters(const Eigen::Ref<const Eigen::VectorXd>& parameters) {
+  if (parameters.size() != NumParameters()) {
     throw std::invalid_argument("LatentDynamics::SetParameters: wrong number of entries");
   }
-  if (!learnable_) return;
   int k = 0;
-  for (int c = 0; c < Dim(); ++c)
-    for (int r = c; r < Dim(); ++r) L_(r, c) = l_entries[k++];
-  UpdateA();
+  if (learnable_) {
+    for (int c = 0; c < Dim(); ++c)
+      for (int r = c; r < Dim(); ++r) L_(r, c) = parameters[k++];
+    UpdateA();
+  }
+  if (has_rate_) {
+    log_c_ = parameters[k++];
+    log_rho_ = parameters[k++];
+  }
+}
+
+double LatentDynamics::Rate(const Eigen::Ref<const Eigen::VectorXd>& e, Eigen::VectorXd* de,
+                            Eigen::VectorXd* d_parameters) const {
+  if (!has_rate_) {
+    if (de) de->setZero(e.size());
+    if (d_parameters) d_parameters->resize(0);
+    return 1.0;
+  }
+  const double inverse_rho2 = std::exp(-2.0 * log_rho_);
+  const double q = e.squaredNorm() * inverse_rho2;
+  const double bump = std::exp(log_c_ - 0.5 * q);  // c exp(-|e|^2 / (2 rho^2))
+  if (de) *de = (-bump * inverse_rho2) * e;
+  if (d_parameters) {
+    d_parameters->resize(2);
+    (*d_parameters)[0] = bump;      // d/d log c
+    (*d_parameters)[1] = bump * q;  // d/d log rho
+  }
+  return 1.0 + bump;
+}
+
+double LatentDynamics::MaxTimeStep() const {
+  const double lambda_max = Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(A_).eigenvalues().maxCoeff();
+  return 0.25 / ((1.0 + (has_rate_ ? rate_c() : 0.0)) * lambda_max);
+}
+
+Eigen::VectorXd LatentDynamics::PathTimes(const Eigen::Ref<const Eigen::VectorXd>& e0,
+                                          const Eigen::Ref<const Eigen::VectorXd>& t,
+                                          Eigen::MatrixXd* dtau_de0,
+                                          Eigen::MatrixXd* dtau_dparameters) const {
+  const int d = Dim();
+  const int n = static_cast<int>(t.size());
+  const int P = NumParameters();
+  const int P_matrix = NumMatrixParameters();
+  if (e0.size() != d) throw std::invalid_argument("LatentDynamics::PathTimes: e0 has the wrong size");
+  const bool sensitivities = dtau_de0 != nullptr || dtau_dparameters != nullptr;
+  if (dtau_de0) dtau_de0->setZero(d, n);
+  if (dtau_dparameters) dtau_dparameters->setZero(P, n);
+  if (!has_rate_ || n == 0) return t;
+  for (int j = 0; j < n; ++j) {
+    if (!(t[j] >= (j == 0 ? 0.0 : t[j - 1])) || !std::isfinite(t[j])) {
+      throw std::invalid_argument("LatentDynamics::PathTimes: t must be finite, >= 0 and non-decreasing");
+    }
+  }
+
+  // tau and its sensitivity S = dtau/d(e0, parameters) are integrated
+  // together, S by the derivative of each RK4 stage, so that S is exact for
+  // the discrete tau.
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(A_);
+  const Eigen::MatrixXd& U = eigen.eigenvectors();
+  const Eigen::VectorXd& lambda = eigen.eigenvalues();
+  const Eigen::VectorXd w0 = U.transpose() * e0;
+  const int S_size = d + P;
+  Eigen::VectorXd de(d), d_rate(NumRateParameters());
+  Eigen::VectorXd u(d);
+  // dtau/dt and its partial derivatives at tau: in S's layout (e0, L, rate),
+  // with the partial in tau returned separately.
+  auto slope = [&](double tau, double* ds_dtau, Eigen::VectorXd* ds_dS) {
+    const Eigen::VectorXd decay = (-tau * lambda.array()).exp().matrix();
+    u.noalias() = U * decay.cwiseProduct(w0);  // exp(-A tau) e0
+    const double s = Rate(u, sensitivities ? &de : nullptr, sensitivities ? &d_rate : nullptr);
+    if (!sensitivities) return s;
+    *ds_dtau = -de.dot(A_ * u);
+    ds_dS->head(d).noalias() = U * decay.cwiseProduct(U.transpose() * de);  // exp(-A tau)^T de
+    if (P_matrix > 0) {
+      const std::vector<Eigen::MatrixXd> dpropagator = PropagatorDerivatives(tau);
+      for (int k = 0; k < P_matrix; ++k) (*ds_dS)[d + k] = de.dot(dpropagator[k] * e0);
+    }
+    ds_dS->tail(NumRateParameters()) = d_rate;
+    return s;
+  };
+  Eigen::VectorXd tau_t(n);
+  double tau = 0.0, time = 0.0;
+  Eigen::VectorXd S = Eigen::VectorXd::Zero(S_size);
+  Eigen::VectorXd k_S[4], stage_S(S_size), partial(S_size);
+  for (Eigen::VectorXd& k : k_S) k.resize(S_size);
+  const double max_step = MaxTimeStep();
+  if (!(t[n - 1] / max_step <= static_cast<double>(kMaxPathSteps))) {
+    std::ostringstream message;
+    message << "the latent rate's path times need more than " << kMaxPathSteps
+            << " RK4 steps (c = " << rate_c() << ", max step " << max_step << ")";
+    throw NumericalError(message.str());
+  }
+  for (int j = 0; j < n; ++j) {
+    const double span = t[j] - time;
+    const int steps = span > 0.0 ? static_cast<int>(std::ceil(span / max_step)) : 0;
+    const double h = steps > 0 ? span / steps : 0.0;
+    for (int step = 0; step < steps; ++step) {
+      double k_tau[4];
+      const double offsets[4] = {0.0, 0.5, 0.5, 1.0};
+      for (int stage = 0; stage < 4; ++stage) {
+        const double stage_tau = stage == 0 ? tau : tau + offsets[stage] * h * k_tau[stage - 1];
+        double ds_dtau = 0.0;
+        k_tau[stage] = slope(stage_tau, &ds_dtau, &partial);
+        if (sensitivities) {
+          stage_S = S;
+          if (stage > 0) stage_S += (offsets[stage] * h) * k_S[stage - 1];
+          k_S[stage] = ds_dtau * stage_S + partial;
+        }
+      }
+      tau += h / 6.0 * (k_tau[0] + 2.0 * k_tau[1] + 2.0 * k_tau[2] + k_tau[3]);
+      if (sensitivities) S += (h / 6.0) * (k_S[0] + 2.0 * k_S[1] + 2.0 * k_S[2] + k_S[3]);
+    }
+    time = t[j];
+    tau_t[j] = tau;
+    if (dtau_de0) dtau_de0->col(j) = S.head(d);
+    if (dtau_dparameters) dtau_dparameters->col(j) = S.tail(P);
+  }
+  return tau_t;
 }
 
 Eigen::MatrixXd LatentDynamics::DerivativeOfA(int k) const {
@@ -88,8 +216,8 @@ std::vector<Eigen::MatrixXd> LatentDynamics::PropagatorDerivatives(double t) con
       G(i, j) = -t * std::exp(-t * lambda[i]) * ratio;
     }
   }
-  derivatives.reserve(NumParameters());
-  for (int k = 0; k < NumParameters(); ++k) {
+  derivatives.reserve(NumMatrixParameters());
+  for (int k = 0; k < NumMatrixParameters(); ++k) {
     const Eigen::MatrixXd rotated = U.transpose() * DerivativeOfA(k) * U;
     derivatives.push_back(U * G.cwiseProduct(rotated) * U.transpose());
   }
@@ -162,22 +290,32 @@ void NaturalGradientSystem::VelocityAndSensitivities(const Eigen::Ref<const Eige
   const Eigen::VectorXd z_star = out.z.col(N);
   f->resize(d, N);
   if (df_dtheta) df_dtheta->setZero(d * N, NumParameters());
-  Eigen::MatrixXd forcing(d, P_field);
+  const int P_matrix = latent_.NumMatrixParameters();
+  Eigen::MatrixXd forcing(d, P_field), de_dtheta(d, P_field);
+  Eigen::VectorXd ds_de, ds_drate;
   for (int i = 0; i < N; ++i) {
     const Eigen::MatrixXd J = Eigen::Map<const Eigen::MatrixXd>(out.J.col(i).data(), d, d);
     const auto lu = FactorJacobian(J, i, x);
     const Eigen::VectorXd e = out.z.col(i) - z_star;
-    const Eigen::VectorXd fi = -lu.solve(A * e);
+    const double s = latent_.Rate(e, df_dtheta ? &ds_de : nullptr, df_dtheta ? &ds_drate : nullptr);
+    const Eigen::VectorXd g = lu.solve(A * e);
+    const Eigen::VectorXd fi = -s * g;
     f->col(i) = fi;
     if (!df_dtheta) continue;
-    // dJ/dtheta f + A (dz/dtheta - dz*/dtheta), then solve with J.
-    forcing.noalias() = A * (out.dz_dtheta.middleRows(d * i, d) - out.dz_dtheta.middleRows(d * N, d));
+    // dJ/dtheta f + s A (dz/dtheta - dz*/dtheta), then solve with J.
+    de_dtheta = out.dz_dtheta.middleRows(d * i, d) - out.dz_dtheta.middleRows(d * N, d);
+    forcing.noalias() = s * A * de_dtheta;
     for (int b = 0; b < d; ++b) {
       forcing.noalias() += fi[b] * out.dJ_dtheta.middleRows(d * d * i + d * b, d);
     }
-    df_dtheta->block(d * i, 0, d, P_field) = -lu.solve(forcing);
-    for (int k = 0; k < latent_.NumParameters(); ++k) {
-      df_dtheta->block(d * i, P_field + k, d, 1) = -lu.solve(latent_.DerivativeOfA(k) * e);
+    auto rows = df_dtheta->block(d * i, 0, d, P_field);
+    rows = -lu.solve(forcing);
+    if (latent_.has_rate()) rows.noalias() -= g * (ds_de.transpose() * de_dtheta);
+    for (int k = 0; k < P_matrix; ++k) {
+      df_dtheta->block(d * i, P_field + k, d, 1) = -s * lu.solve(latent_.DerivativeOfA(k) * e);
+    }
+    for (int k = 0; k < latent_.NumRateParameters(); ++k) {
+      df_dtheta->block(d * i, P_field + P_matrix + k, d, 1) = -ds_drate[k] * g;
     }
   }
 }
@@ -194,9 +332,10 @@ Eigen::MatrixXd NaturalGradientSystem::Rollout(const Eigen::VectorXd& x0, const 
   flow_.Evaluate(field_, points, request, &out);
   const Eigen::VectorXd z0 = out.z.col(0);
   const Eigen::VectorXd z_star = out.z.col(1);
+  const Eigen::VectorXd tau = latent_.PathTimes(z0 - z_star, t);
   Eigen::MatrixXd latent(d, t.size());
   for (Eigen::Index j = 0; j < t.size(); ++j) {
-    latent.col(j) = z_star + latent_.Propagator(t[j]) * (z0 - z_star);
+    latent.col(j) = z_star + latent_.Propagator(tau[j]) * (z0 - z_star);
   }
   return inverse(latent);
 }
