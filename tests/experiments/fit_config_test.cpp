@@ -99,7 +99,7 @@ TEST(FitConfigTest, EveryKeySetsItsOwnValueAndNoOther) {
       {"features", "30"}, {"field", "mlp"}, {"goal_weight", "4"},
       {"holdout", "leave_one_out"}, {"horizon", "1.5"}, {"igk_margin", "0.25"},
       {"initial_trust_region_radius", "2"}, {"integrator", "cvodes"}, {"iterations", "3"},
-      {"lasa_downsample", "2"},
+      {"lasa_downsample", "2"}, {"latent_rate", "learned"},
       {"learn_a", "false"}, {"learning_rate", "0.5"}, {"linear_solver", "cgnr"},
       {"loss", "trajectory"}, {"max_steps", "9"}, {"mlp_hidden", "8,6,4"},
       {"rff_frequencies", "seed-document"}, {"ridge_lambda", "0.25"}, {"rtol", "0.001"},
@@ -181,6 +181,23 @@ TEST(FitConfigTest, PlainFitDefaultsFollowFieldSolverAndLoss) {
   EXPECT_NO_THROW(trajectory.Validate());
   trajectory.SetKey("trajectory_weight", "1");
   EXPECT_THROW(trajectory.Validate(), InputError);
+}
+
+TEST(FitConfigTest, TheLatentRateNeedsLmAndTheVelocityOrTrajectoryLoss) {
+  FitConfig config;
+  config.latent_rate = LatentRate::kLearned;
+  EXPECT_NO_THROW(config.Validate());
+  FitConfig adam = config;
+  adam.solver = SolverType::kAdam;
+  EXPECT_NE(testing::ErrorOf([&] { adam.Validate(); }).find("latent_rate = learned needs solver = lm"),
+            std::string::npos);
+  FitConfig latent_loss = config;
+  latent_loss.loss = Loss::kLatent;
+  latent_loss.trajectory_weight = 0.0;
+  EXPECT_THROW(latent_loss.Validate(), InputError);
+  FitConfig trajectory = config;
+  trajectory.loss = Loss::kTrajectory;
+  EXPECT_NO_THROW(trajectory.Validate());
 }
 
 TEST(FitConfigTest, TikhonovDefaultsByFieldUnlessSet) {

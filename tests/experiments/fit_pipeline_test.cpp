@@ -68,6 +68,8 @@ INSTANTIATE_TEST_SUITE_P(
                     {"features", "50"}, {"certify", "false"}}},
         SolverCase{"lm_velocity_and_trajectory",
                    {{"trajectory_weight", "1"}, {"iterations", "5"}}},
+        SolverCase{"lm_velocity_and_trajectory_latent_rate",
+                   {{"trajectory_weight", "1"}, {"iterations", "5"}, {"latent_rate", "learned"}}},
         SolverCase{"adam",
                    {{"solver", "adam"}, {"warm_start", "none"}, {"features", "64"},
                     {"epochs", "100"}, {"learning_rate", "1e-2"}},

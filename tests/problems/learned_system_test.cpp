@@ -1,4 +1,4 @@
-// LearnedSystem, the controller's query: f(x) = -J(x)^-1 A (d(x) - z*), in
+// LearnedSystem, the controller's query: f(x) = -s J(x)^-1 A (d(x) - z*), in
 // the model's coordinates and in data units, and the map it queries.
 #include "problems/model/learned_system.hpp"
 
@@ -15,8 +15,12 @@
 namespace diffeoflow {
 namespace {
 
-TEST(LearnedSystemTest, AgreesWithTheNaturalGradientSystem) {
-  LearnedSystem system(testing::MakeTestModel("rff", "rk4"));
+class LearnedSystemAgreementTest : public ::testing::TestWithParam<bool> {};  // with the latent rate
+
+TEST_P(LearnedSystemAgreementTest, AgreesWithTheNaturalGradientSystem) {
+  Model test_model = testing::MakeTestModel("rff", "rk4");
+  if (GetParam()) test_model.latent.EnableRate(5.0, 0.3);
+  LearnedSystem system(std::move(test_model));
   const Model& model = system.model();
   const auto flow = MakeFlow(model.flow, 1);
   const NaturalGradientSystem reference(*model.field, *flow, model.goal, model.latent);
@@ -35,6 +39,8 @@ TEST(LearnedSystemTest, AgreesWithTheNaturalGradientSystem) {
   EXPECT_EQ(f_goal[0], 0.0);
   EXPECT_EQ(f_goal[1], 0.0);
 }
+
+INSTANTIATE_TEST_SUITE_P(Rate, LearnedSystemAgreementTest, ::testing::Bool());
 
 // f in data units is the time derivative of the trajectory mapped to data
 // units: along the closed-form rollout x(t) (normalised), x_data(t) =

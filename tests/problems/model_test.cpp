@@ -41,6 +41,26 @@ TEST_P(ModelRoundTripTest, LoadedModelEvaluatesTheSameVelocityBitForBit) {
 
 INSTANTIATE_TEST_SUITE_P(Fields, ModelRoundTripTest, ::testing::Values("rff", "igk", "mlp"));
 
+TEST(ModelFormatTest, TheLatentRateRoundTripsInAVersion2FileAndOtherModelsStayVersion1) {
+  Model model = testing::MakeTestModel("rff", "rk4");
+  EXPECT_EQ(model.ToJson().at("version"), 1);
+  EXPECT_FALSE(model.ToJson().at("latent").contains("rate"));
+  model.latent.EnableRate(7.5, 0.5);
+  const nlohmann::json json = model.ToJson();
+  EXPECT_EQ(json.at("version"), 2);
+  const Model loaded = Model::FromJson(json, "rate.json");
+  ASSERT_TRUE(loaded.latent.has_rate());
+  // c and rho are written, log c and log rho fitted: equal to rounding.
+  EXPECT_TRUE(loaded.latent.Parameters().isApprox(model.latent.Parameters(), 1e-15));
+  LearnedSystem with_rate(Model::FromJson(json, "rate.json"));
+  LearnedSystem without(testing::MakeTestModel("rff", "rk4"));
+  const double x[2] = {0.3, -0.2};
+  double f[2], f_without[2];
+  with_rate.Velocity(x, f);
+  without.Velocity(x, f_without);
+  EXPECT_NE(f[0], f_without[0]);  // the rate is read, not dropped
+}
+
 std::string WriteFile(const std::string& name, const std::string& contents) {
   const std::string path = ::testing::TempDir() + name;
   std::ofstream(path) << contents;
@@ -89,6 +109,20 @@ TEST(ModelLoadTest, BadFilesGiveErrorsNamingTheFileAndTheKey) {
   nlohmann::json bad_version = good;
   bad_version["version"] = 99;
   ExpectLoadError(WriteFile("version.json", bad_version.dump()), "version");
+
+  // The latent rate: only in version 2 files, which must have it; c in (0, 1e6], rho > 0.
+  nlohmann::json rate_in_v1 = good;
+  rate_in_v1["latent"]["rate"] = {{"c", 1.0}, {"rho", 0.1}};
+  ExpectLoadError(WriteFile("rate_v1.json", rate_in_v1.dump()), "key 'latent.rate': expected no rate in a version 1 file");
+  nlohmann::json v2_without_rate = good;
+  v2_without_rate["version"] = 2;
+  ExpectLoadError(WriteFile("v2_no_rate.json", v2_without_rate.dump()), "missing key 'latent.rate'");
+  nlohmann::json huge_c = v2_without_rate;
+  huge_c["latent"]["rate"] = {{"c", 1e7}, {"rho", 0.1}};
+  ExpectLoadError(WriteFile("huge_c.json", huge_c.dump()), "key 'latent.rate.c'");
+  nlohmann::json bad_rho = v2_without_rate;
+  bad_rho["latent"]["rate"] = {{"c", 1.0}, {"rho", -0.1}};
+  ExpectLoadError(WriteFile("bad_rho.json", bad_rho.dump()), "key 'latent.rate.rho'");
 
   nlohmann::json bad_goal = good;
   bad_goal["goal"] = {0.0, "x"};

@@ -107,6 +107,39 @@ TEST(TrajectoryTermTest, DerivativesWithLearnedAAndGoalWeight) {
   ExpectTermDerivatives(problem, tolerances);
 }
 
+// The latent rate, its bump about as wide as the test demos' latent
+// distances from the goal, so that ds/de and d tau matter.
+LatentDynamics RateTestLatent() {
+  LatentDynamics latent = AdjointTestLatent(true);
+  latent.EnableRate(3.0, 0.3);
+  return latent;
+}
+
+TEST(TrajectoryTermTest, DerivativesWithTheLatentRate) {
+  const DemonstrationSet demos = SmallDemonstrations(2);
+  const std::unique_ptr<VectorField> field = CollocationTestField(CollocationField::kTanh);
+  const ExplicitRkFlow flow = AdjointTestFlow(1);
+  TermSumProblem problem(*field, RateTestLatent(), flow, /*reverse_mode=*/true);
+  problem.AddTerm(std::make_unique<TrajectoryTerm>(demos.demos, demos.goal, flow,
+                                                   std::sqrt(0.7), /*goal_weight=*/3.0));
+  ASSERT_EQ(problem.NumParameters(), field->NumParameters() + 5);  // L's 3 entries, log c, log rho
+  TermCheckTolerances tolerances;
+  tolerances.jacobian = 1e-5;  // the Newton inverse's error / h (see term_checks.hpp)
+  ExpectTermDerivatives(problem, tolerances);
+}
+
+// The adjoint sweep does not cover the rate (latent_rate needs LM): the
+// gradient is J^T r through the residual Jacobians.
+TEST(VelocityTermTest, DerivativesWithTheLatentRate) {
+  const DemonstrationSet demos = SmallDemonstrations(2);
+  const std::unique_ptr<VectorField> field = CollocationTestField(CollocationField::kTanh);
+  const ExplicitRkFlow flow = AdjointTestFlow(1);
+  TermSumProblem problem(*field, RateTestLatent(), flow, /*reverse_mode=*/false);
+  problem.AddTerm(std::make_unique<VelocityTerm>(demos.StackedPositions(), demos.StackedVelocities(),
+                                                 demos.goal, flow, kPointsPerBlock));
+  ExpectTermDerivatives(problem, {});
+}
+
 TEST(QuadraticTermTest, TikhonovDerivativesAndThetaGradient) {
   const std::unique_ptr<VectorField> field = CollocationTestField(CollocationField::kMlp);
   const ExplicitRkFlow flow = AdjointTestFlow(1);
