@@ -366,6 +366,12 @@ PYBIND11_MODULE(_core, module) {
             out.mutable_data(), A.rows(), A.cols()) = A;
         return out;
       })
+      .def_property_readonly("latent_rate",
+                             [](const PyModel& m) -> py::object {
+                               const LatentDynamics& latent = m.model().latent;
+                               if (!latent.has_rate()) return py::none();
+                               return py::make_tuple(latent.rate_c(), latent.rate_rho());
+                             })
       .def("to_json", [](const PyModel& m) { return m.model().ToJson().dump(); })
       .def("velocity", &PyModel::Velocity, py::arg("x"), py::arg("threads") = py::none())
       .def("latent", &PyModel::Latent, py::arg("x"), py::arg("jacobian") = false,

@@ -6,7 +6,7 @@ import json
 import math
 import os
 import warnings
-from typing import Any, Callable, Optional
+from typing import Any, Callable, Optional, Tuple
 
 import numpy as np
 
@@ -75,8 +75,14 @@ class Model:
 
     @property
     def latent_matrix(self) -> np.ndarray:
-        """A, symmetric positive definite: the latent system is zdot = -A (z - z*)."""
+        """A, symmetric positive definite: the latent system is zdot = -s(z) A (z - z*)."""
         return self._core.latent_matrix
+
+    @property
+    def latent_rate(self) -> Optional[Tuple[float, float]]:
+        """(c, rho) of the latent rate s(z) = 1 + c exp(-|z - z*|^2 / (2 rho^2)),
+        or None when s = 1 (the fit key latent_rate = constant)."""
+        return self._core.latent_rate
 
     @property
     def provenance(self) -> dict:

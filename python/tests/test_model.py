@@ -39,6 +39,18 @@ def test_velocity_is_the_natural_gradient_system(synthetic_model, points):
     np.testing.assert_allclose(synthetic_model.velocity(points), expected, rtol=1e-10, atol=1e-12)
 
 
+def test_with_the_latent_rate_the_velocity_is_scaled_by_s(points):
+    model = diffeoflow.fit("synthetic", **{**SMALL_KEYS, "latent_rate": "learned", "trajectory_weight": 1})
+    c, rho = model.latent_rate
+    assert c > 0 and rho > 0
+    z, J = model._core.latent(points, True, None)
+    e = z - model.latent(model.goal)
+    s = 1 + c * np.exp(-np.sum(e**2, axis=1) / (2 * rho**2))
+    A = model.latent_matrix
+    expected = np.stack([-s[i] * np.linalg.solve(J[i], A @ e[i]) for i in range(len(points))])
+    np.testing.assert_allclose(model.velocity(points), expected, rtol=1e-10, atol=1e-12)
+
+
 def test_jacobian_matches_central_differences_of_the_latent_map(synthetic_model, points):
     h = 1e-6
     J = synthetic_model.jacobian(points)
