@@ -17,7 +17,10 @@ speed; nan for code versions that did not record them), the smallest min
 det J and how many rows have min det J <= 0, the verdict counts, mean fit
 time, mean time per solver iteration (solver_seconds / fit_iterations: an
 LM iteration, an Adam epoch, the ridge's one solve) and the mean f(x) query
-time the evaluation measured. With --baseline: per shape, the RMSE of each
+time the evaluation measured. When rows have leave-one-out results
+(holdout = leave_one_out), a second table: per value, the mean training and
+held-out RMSE over those rows, their ratio of means and mean per-shape
+ratio, and the held-out DTW per length and final distance. With --baseline: per shape, the RMSE of each
 other value relative to the baseline's, with the mean ratio, the ratio of
 the means and the worst shape. Rows that failed are counted and left out of
 the means.
@@ -90,6 +93,26 @@ def main():
               f"| {verdicts['certified']} | {verdicts['checked']} | {verdicts['violated']} "
               f"| {mean('fit_seconds'):.3g} | {per_iteration:.3g} "
               f"| {mean('query_microseconds'):.3g} |")
+
+    held_out = collections.OrderedDict()
+    for value, group in groups.items():
+        with_holdout = [row for row in group if row["status"] == "ok" and
+                        number(row, "holdout_rmse") == number(row, "holdout_rmse")]
+        if with_holdout:
+            held_out[value] = with_holdout
+    if held_out:
+        print()
+        print(f"| {args.by} | points with leave-one-out | mean training RMSE | mean leave-one-out RMSE "
+              "| ratio of means | mean per-shape ratio | leave-one-out DTW/length "
+              "| leave-one-out final distance |")
+        print("|---" * 8 + "|")
+        for value, group in held_out.items():
+            def mean_of(column):
+                return statistics.fmean(number(row, column) for row in group)
+            per_shape = statistics.fmean(number(row, "holdout_rmse") / number(row, "rmse") for row in group)
+            print(f"| {value} | {len(group)} | {mean_of('rmse'):.4g} | {mean_of('holdout_rmse'):.4g} "
+                  f"| {mean_of('holdout_rmse') / mean_of('rmse'):.3g} | {per_shape:.3g} "
+                  f"| {mean_of('holdout_dtw_per_length'):.4g} | {mean_of('holdout_final_distance'):.4g} |")
 
     if args.baseline is None:
         return
