@@ -153,16 +153,16 @@ KeyHandler RealKey(Access access, double min, bool strict, std::string help,
 
 // A key whose values are the names of an enum (integrators/base/enum_names.hpp):
 // its choices, its parse and its read-back all come from the enum's table.
-template <typename Access>
-KeyHandler EnumKey(Access access, std::string help) {
-  using Enum = std::remove_cvref_t<decltype(access(std::declval<C&>()))>;
+template <typename Access, typename Read = Access>
+KeyHandler EnumKey(Access access, std::string help, Read read = {}) {
+  using Enum = std::remove_cvref_t<decltype(read(std::declval<const C&>()))>;
   return {JoinedValueNames<Enum>("|"), std::move(help), TomlKind::kString,
           [=](C& c, S k, S v) {
             const std::optional<Enum> value = TryFromString<Enum>(v);
             if (!value) BadValue(k, v, "one of " + JoinedValueNames<Enum>(" "));
             access(c) = *value;
           },
-          [=](const C& c) { return ToString(access(c)); }};
+          [=](const C& c) { return ToString(read(c)); }};
 }
 
 template <typename Access, typename Read = Access>
@@ -251,7 +251,9 @@ const std::map<std::string, KeyHandler>& Handlers() {
       {"latent_rate",
        EnumKey(DIFFEOFLOW_MEMBER(latent_rate),
                "constant (zdot = -A (z - z*)) | learned (zdot = -s(z) A (z - z*), s = 1 + c exp(-|z - z*|^2 / "
-               "(2 rho^2)) with c, rho fitted: a faster approach near the goal; lm, loss velocity or trajectory)")},
+               "(2 rho^2)) with c, rho fitted: a faster approach near the goal; lm, loss velocity or trajectory; "
+               "unset: learned for rff + lm + velocity, else constant)",
+               [](const C& c) { return c.LatentRate(); })},
       {"trajectory_weight",
        RealKey(DIFFEOFLOW_MEMBER(trajectory_weight), 0.0, false,
                "weight of the trajectory loss added to the velocity or latent loss (0: none; unset: 3 for rff + lm "
@@ -440,6 +442,10 @@ double FitConfig::GoalWeight() const {
 
 bool FitConfig::LearnA() const { return learn_a.value_or(TrajectoryWeight() > 0.0); }
 
+LatentRateKind FitConfig::LatentRate() const {
+  return latent_rate.value_or(CombinedByDefault(*this) ? LatentRateKind::kLearned : LatentRateKind::kConstant);
+}
+
 std::map<std::string, std::string> FitConfig::ToMap() const {
   std::map<std::string, std::string> values;
   for (const auto& [key, handler] : Handlers()) values[key] = handler.get(*this);
@@ -497,7 +503,8 @@ void FitConfig::Validate() const {
     throw InputError("trajectory_weight adds the trajectory loss to the velocity or latent loss; "
                      "with loss = trajectory leave it at 0");
   }
-  if (latent_rate == LatentRate::kLearned && (solver != SolverType::kLevenbergMarquardt || loss == Loss::kLatent)) {
+  if (LatentRate() == LatentRateKind::kLearned &&
+      (solver != SolverType::kLevenbergMarquardt || loss == Loss::kLatent)) {
     throw InputError("latent_rate = learned needs solver = lm and loss = velocity or trajectory");
   }
   if (GoalWeight() > 0.0 && loss != Loss::kTrajectory && !(TrajectoryWeight() > 0.0)) {

@@ -49,12 +49,12 @@ struct EnumNames<StepsRule> {
 
 // The latent system's rate (FitConfig::latent_rate): zdot = -A (z - z*), or
 // -s(z) A (z - z*) with s learned (problems/model/natural_gradient_system.hpp).
-enum class LatentRate { kConstant, kLearned };
+enum class LatentRateKind { kConstant, kLearned };
 template <>
-struct EnumNames<LatentRate> {
+struct EnumNames<LatentRateKind> {
   static constexpr std::string_view kWhat = "latent_rate";
-  static constexpr std::array<std::pair<LatentRate, std::string_view>, 2> kValues = {
-      {{LatentRate::kConstant, "constant"}, {LatentRate::kLearned, "learned"}}};
+  static constexpr std::array<std::pair<LatentRateKind, std::string_view>, 2> kValues = {
+      {{LatentRateKind::kConstant, "constant"}, {LatentRateKind::kLearned, "learned"}}};
 };
 
 // The generalisation check after a fit (FitConfig::holdout).
@@ -107,8 +107,9 @@ struct FitConfig {
   // Learn A = L L^T + eps I; unset, LearnA().
   std::optional<bool> learn_a;
   // learned: the latent rate s(z) = 1 + c exp(-|z - z*|^2 / (2 rho^2)) with
-  // c and rho fitted (solver lm, loss velocity or trajectory).
-  LatentRate latent_rate = LatentRate::kConstant;
+  // c and rho fitted (solver lm, loss velocity or trajectory); unset,
+  // LatentRate().
+  std::optional<LatentRateKind> latent_rate;
   // Weight of the trajectory loss R3 added to the velocity (or latent) loss;
   // 0: the loss alone (problems/losses/demonstration_fit_problem.hpp); unset,
   // TrajectoryWeight().
@@ -194,12 +195,13 @@ struct FitConfig {
   // (results/invertibility_k8).
   double Tikhonov() const;
   // The defaults of the plain fit (the studies: results/accuracy,
-  // accuracy_combined_m300, accuracy_default and accuracy_weight_iterations).
-  // For an RFF field fitted by LM with the velocity loss, unless set: kernel
-  // width l = 120, 40 LM iterations, the trajectory loss added with weight 3
-  // and its last samples with goal_weight 50, and A learned; otherwise
-  // l = 60, 20 LM iterations, no trajectory term, goal_weight 0, and A
-  // learned only when a trajectory term is there (the combinations the
+  // accuracy_combined_m300, accuracy_default, accuracy_weight_iterations and
+  // accuracy_latent_rate). For an RFF field fitted by LM with the velocity
+  // loss, unless set: kernel width l = 120, 40 LM iterations, the trajectory
+  // loss added with weight 3 and its last samples with goal_weight 50, A
+  // learned and the latent rate learned; otherwise l = 60, 20 LM
+  // iterations, no trajectory term, goal_weight 0, A learned only when a
+  // trajectory term is there, and no latent rate (the combinations the
   // studies measured). m = 300 features for RFF, 900 for IGK.
   int Features() const;
   int Iterations() const;
@@ -207,6 +209,7 @@ struct FitConfig {
   double TrajectoryWeight() const;
   double GoalWeight() const;
   bool LearnA() const;
+  LatentRateKind LatentRate() const;
   // Sets one key from its text value; throws InputError naming the key.
   void SetKey(const std::string& key, const std::string& value);
   // Every key and its current value as text (the provenance of a model).

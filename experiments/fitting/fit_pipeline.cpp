@@ -484,7 +484,7 @@ FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations, cons
     }
     model.field->SetParameters(start_model.field->Parameters());
   }
-  if (config.latent_rate == LatentRate::kLearned) EnableLatentRate(demos, &model);
+  if (config.LatentRate() == LatentRateKind::kLearned) EnableLatentRate(demos, &model);
   const bool barrier = config.solver != SolverType::kRidge && config.collocation.HasBarrier();
   FitConfig first_fit = config;
   if (barrier && config.barrier_schedule == BarrierSchedule::kOnDemand) {

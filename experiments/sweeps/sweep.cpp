@@ -812,6 +812,7 @@ std::vector<std::string> CompareTables(const Table& table, const Table& referenc
   std::map<std::string, std::string> defaults = FitConfig().ToMap();
   defaults["trajectory_weight"] = "0";
   defaults["goal_weight"] = "0";
+  defaults["latent_rate"] = "constant";
   defaults["dense_linear_algebra"] = "eigen";
   for (size_t i = 0; i < table.columns.size(); ++i) {
     const std::string& name = table.columns[i];

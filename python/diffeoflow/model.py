@@ -133,8 +133,8 @@ class Model:
     def rollout(self, x0, t) -> np.ndarray:
         """The trajectory from x0 at the times t (>= 0, non-decreasing): (len(t), d).
 
-        The closed form x(t) = d^-1(z* + exp(-A t)(d(x0) - z*)), as `eval`
-        reproduces the demonstrations; where d^-1 fails (the map folds) f is
+        The closed form x(t) = d^-1(z* + exp(-A tau(t))(d(x0) - z*)) (tau = t
+        without the latent rate), as `eval` reproduces the demonstrations; where d^-1 fails (the map folds) f is
         integrated by RK4 instead, with a RuntimeWarning.
         """
         path, method, failures = self._core.rollout(x0, np.asarray(t, dtype=float))

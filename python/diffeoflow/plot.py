@@ -17,7 +17,7 @@ scaled by box_scale about its centre:
     k = 1..n, phi_max = the 95th percentile of phi on the grid (one far
     corner does not squeeze the rest); phi decays exponentially along the
     latent flow, so equal ratios are roughly equal flow times;
-  - streamlines of f(x) = -J(x)^-1 A (d(x) - z*) from a streamline_seeds^2
+  - streamlines of f(x) = -s J(x)^-1 A (d(x) - z*) from a streamline_seeds^2
     grid of seeds, kept streamline_separation (in box widths) apart; f is
     left undefined where J is singular (the map folds), which ends a line;
   - demonstrations (grey), reproductions (red), start points and the goal.

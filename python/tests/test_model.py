@@ -31,24 +31,29 @@ def test_with_lapack_the_python_and_command_line_fits_agree_to_rounding(tmp_path
                                atol=1e-12)
 
 
-def test_velocity_is_the_natural_gradient_system(synthetic_model, points):
-    z, J = synthetic_model._core.latent(points, True, None)
-    z_star = synthetic_model.latent(synthetic_model.goal)
-    A = synthetic_model.latent_matrix
-    expected = np.stack([-np.linalg.solve(J[i], A @ (z[i] - z_star)) for i in range(len(points))])
-    np.testing.assert_allclose(synthetic_model.velocity(points), expected, rtol=1e-10, atol=1e-12)
-
-
-def test_with_the_latent_rate_the_velocity_is_scaled_by_s(points):
-    model = diffeoflow.fit("synthetic", **{**SMALL_KEYS, "latent_rate": "learned", "trajectory_weight": 1})
-    c, rho = model.latent_rate
-    assert c > 0 and rho > 0
+def expected_velocity(model, points):
+    """-s J^-1 A e from the latent map, A and the latent rate (s = 1 without it)."""
     z, J = model._core.latent(points, True, None)
     e = z - model.latent(model.goal)
-    s = 1 + c * np.exp(-np.sum(e**2, axis=1) / (2 * rho**2))
+    s = np.ones(len(points))
+    if model.latent_rate is not None:
+        c, rho = model.latent_rate
+        assert c > 0 and rho > 0
+        s += c * np.exp(-np.sum(e**2, axis=1) / (2 * rho**2))
     A = model.latent_matrix
-    expected = np.stack([-s[i] * np.linalg.solve(J[i], A @ e[i]) for i in range(len(points))])
-    np.testing.assert_allclose(model.velocity(points), expected, rtol=1e-10, atol=1e-12)
+    return np.stack([-s[i] * np.linalg.solve(J[i], A @ e[i]) for i in range(len(points))])
+
+
+def test_velocity_is_the_natural_gradient_system(synthetic_model, points):
+    assert synthetic_model.latent_rate is not None  # the plain fit learns the latent rate
+    np.testing.assert_allclose(synthetic_model.velocity(points), expected_velocity(synthetic_model, points),
+                               rtol=1e-10, atol=1e-12)
+
+
+def test_without_the_latent_rate_the_velocity_is_the_plain_natural_gradient(points):
+    model = diffeoflow.fit("synthetic", **{**SMALL_KEYS, "latent_rate": "constant"})
+    assert model.latent_rate is None
+    np.testing.assert_allclose(model.velocity(points), expected_velocity(model, points), rtol=1e-10, atol=1e-12)
 
 
 def test_jacobian_matches_central_differences_of_the_latent_map(synthetic_model, points):

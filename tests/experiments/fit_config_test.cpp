@@ -99,7 +99,7 @@ TEST(FitConfigTest, EveryKeySetsItsOwnValueAndNoOther) {
       {"features", "30"}, {"field", "mlp"}, {"goal_weight", "4"},
       {"holdout", "leave_one_out"}, {"horizon", "1.5"}, {"igk_margin", "0.25"},
       {"initial_trust_region_radius", "2"}, {"integrator", "cvodes"}, {"iterations", "3"},
-      {"lasa_downsample", "2"}, {"latent_rate", "learned"},
+      {"lasa_downsample", "2"}, {"latent_rate", "constant"},
       {"learn_a", "false"}, {"learning_rate", "0.5"}, {"linear_solver", "cgnr"},
       {"loss", "trajectory"}, {"max_steps", "9"}, {"mlp_hidden", "8,6,4"},
       {"rff_frequencies", "seed-document"}, {"ridge_lambda", "0.25"}, {"rtol", "0.001"},
@@ -118,10 +118,11 @@ TEST(FitConfigTest, EveryKeySetsItsOwnValueAndNoOther) {
     // Keys whose default follows another key's value.
     const std::map<std::string, std::set<std::string>> follows = {
         {"field",
-         {"tikhonov", "features", "width", "iterations", "trajectory_weight", "goal_weight", "learn_a"}},
+         {"tikhonov", "features", "width", "iterations", "trajectory_weight", "goal_weight", "learn_a",
+          "latent_rate"}},
         {"demos", {"shape"}},
-        {"solver", {"width", "iterations", "trajectory_weight", "goal_weight", "learn_a"}},
-        {"loss", {"width", "iterations", "trajectory_weight", "goal_weight", "learn_a"}},
+        {"solver", {"width", "iterations", "trajectory_weight", "goal_weight", "learn_a", "latent_rate"}},
+        {"loss", {"width", "iterations", "trajectory_weight", "goal_weight", "learn_a", "latent_rate"}},
         {"trajectory_weight", {"goal_weight", "learn_a"}}};
     for (const auto& [name, default_value] : defaults) {
       if (name == key || (follows.count(key) && follows.at(key).count(name))) continue;
@@ -159,22 +160,24 @@ TEST(FitConfigTest, PlainFitDefaultsFollowFieldSolverAndLoss) {
     for (const auto& [key, value] : keys) config.SetKey(key, value);
     const auto map = config.ToMap();
     return map.at("features") + " " + map.at("width") + " " + map.at("trajectory_weight") + " " +
-           map.at("goal_weight") + " " + map.at("learn_a") + " " + map.at("iterations");
+           map.at("goal_weight") + " " + map.at("learn_a") + " " + map.at("iterations") + " " +
+           map.at("latent_rate");
   };
-  EXPECT_EQ(resolved({}), "300 120 3 50 true 40");
-  EXPECT_EQ(resolved({{"field", "igk"}}), "900 60 0 0 false 20");
-  EXPECT_EQ(resolved({{"solver", "adam"}}), "300 60 0 0 false 20");
-  EXPECT_EQ(resolved({{"loss", "latent"}}), "300 60 0 0 false 20");
-  EXPECT_EQ(resolved({{"loss", "trajectory"}}), "300 60 0 0 false 20");
-  EXPECT_EQ(resolved({{"trajectory_weight", "0"}}), "300 120 0 0 false 40");
+  EXPECT_EQ(resolved({}), "300 120 3 50 true 40 learned");
+  EXPECT_EQ(resolved({{"field", "igk"}}), "900 60 0 0 false 20 constant");
+  EXPECT_EQ(resolved({{"solver", "adam"}}), "300 60 0 0 false 20 constant");
+  EXPECT_EQ(resolved({{"loss", "latent"}}), "300 60 0 0 false 20 constant");
+  EXPECT_EQ(resolved({{"loss", "trajectory"}}), "300 60 0 0 false 20 constant");
+  EXPECT_EQ(resolved({{"trajectory_weight", "0"}}), "300 120 0 0 false 40 learned");
   // Set, a key holds whatever the others say, in either order.
-  EXPECT_EQ(resolved({{"features", "900"}, {"learn_a", "false"}}), "900 120 3 50 false 40");
-  EXPECT_EQ(resolved({{"width", "60"}, {"goal_weight", "0"}}), "300 60 3 0 true 40");
-  EXPECT_EQ(resolved({{"trajectory_weight", "2"}, {"field", "igk"}}), "900 60 2 0 true 20");
-  EXPECT_EQ(resolved({{"field", "igk"}, {"trajectory_weight", "2"}}), "900 60 2 0 true 20");
+  EXPECT_EQ(resolved({{"features", "900"}, {"learn_a", "false"}}), "900 120 3 50 false 40 learned");
+  EXPECT_EQ(resolved({{"width", "60"}, {"goal_weight", "0"}}), "300 60 3 0 true 40 learned");
+  EXPECT_EQ(resolved({{"trajectory_weight", "2"}, {"field", "igk"}}), "900 60 2 0 true 20 constant");
+  EXPECT_EQ(resolved({{"field", "igk"}, {"trajectory_weight", "2"}}), "900 60 2 0 true 20 constant");
   EXPECT_EQ(resolved({{"field", "igk"}, {"width", "30"}, {"goal_weight", "5"}, {"trajectory_weight", "1"}}),
-            "900 30 1 5 true 20");
-  EXPECT_EQ(resolved({{"iterations", "7"}, {"solver", "adam"}}), "300 60 0 0 false 7");
+            "900 30 1 5 true 20 constant");
+  EXPECT_EQ(resolved({{"iterations", "7"}, {"solver", "adam"}}), "300 60 0 0 false 7 constant");
+  EXPECT_EQ(resolved({{"latent_rate", "constant"}}), "300 120 3 50 true 40 constant");
   // The trajectory loss alone is valid with the defaults; adding R3 to it is not.
   FitConfig trajectory;
   trajectory.SetKey("loss", "trajectory");
@@ -185,7 +188,7 @@ TEST(FitConfigTest, PlainFitDefaultsFollowFieldSolverAndLoss) {
 
 TEST(FitConfigTest, TheLatentRateNeedsLmAndTheVelocityOrTrajectoryLoss) {
   FitConfig config;
-  config.latent_rate = LatentRate::kLearned;
+  config.latent_rate = LatentRateKind::kLearned;
   EXPECT_NO_THROW(config.Validate());
   FitConfig adam = config;
   adam.solver = SolverType::kAdam;
@@ -198,6 +201,11 @@ TEST(FitConfigTest, TheLatentRateNeedsLmAndTheVelocityOrTrajectoryLoss) {
   FitConfig trajectory = config;
   trajectory.loss = Loss::kTrajectory;
   EXPECT_NO_THROW(trajectory.Validate());
+  // Unset, it is learned only where it is valid.
+  FitConfig unset_adam;
+  unset_adam.solver = SolverType::kAdam;
+  EXPECT_EQ(unset_adam.LatentRate(), LatentRateKind::kConstant);
+  EXPECT_NO_THROW(unset_adam.Validate());
 }
 
 TEST(FitConfigTest, TikhonovDefaultsByFieldUnlessSet) {

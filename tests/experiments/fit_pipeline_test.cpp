@@ -262,8 +262,9 @@ TEST(FitPipelineTest, CombinedLossAddsTheTrajectoryTermToTheVelocityLoss) {
   // No quadratic block, so that each loss's cost is its data term alone.
   config.tikhonov = 0.0;
   config.collocation.dv_weight = 0.0;
-  // A fixed, so that the three fits share the warm start.
+  // A fixed and no latent rate, so that the three fits share the warm start.
   config.learn_a = false;
+  config.latent_rate = LatentRateKind::kConstant;
   // No goal weight, which the combined fit has by default and the
   // trajectory loss alone has not: R3 is then the same in both.
   config.goal_weight = 0.0;
