@@ -384,9 +384,10 @@ nlohmann::json LeaveOneOut(const FitConfig& config, const DemonstrationSet& demo
 }
 
 // The learned rate starts at s = 2 on the goal, over a latent radius of a
-// twentieth of the demos' mean latent distance from it at their starts:
-// there, at the end of each path, the demonstrations close in on the goal
-// faster than A's slowest mode.
+// twentieth of the demos' mean latent distance from it at their starts: the
+// demonstrations speed up their approach over about the last twentieth of
+// their way (results/accuracy, the section on the final distance), and the
+// fit moves c and rho from there.
 void EnableLatentRate(const DemonstrationSet& demos, Model* model) {
   const int d = demos.Dim();
   const int n = static_cast<int>(demos.demos.size());
@@ -498,6 +499,11 @@ FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations, cons
   if (config.steps_rule == StepsRule::kBound) {
     ApplyStepsRule(config, demos, &outcome, observer);
     outcome.certificate.reset();  // of the model before the rule
+  }
+  if (model.latent.has_rate() && !(model.latent.rate_c() <= LatentDynamics::kMaxRateC)) {
+    // Only the trajectory loss's path times bound c during the fit.
+    throw NumericalError("the fitted latent rate has c = " + std::to_string(model.latent.rate_c()) +
+                         ", above the 1e6 a model file may hold; no model written");
   }
   outcome.total_seconds = SecondsSince(start);
 

@@ -49,8 +49,8 @@ namespace diffeoflow {
 class LatentDynamics {
  public:
   // The largest rate factor c a model may have, and the most RK4 steps one
-  // PathTimes call may take: beyond them tau's integration would run for
-  // minutes, so a model file is refused and a fit step fails instead.
+  // PathTimes call may take: beyond them integrating tau would take longer
+  // than a whole fit, so a model file is refused and a fit step fails instead.
   static constexpr double kMaxRateC = 1e6;
   static constexpr long long kMaxPathSteps = 10'000'000;
 
