@@ -263,3 +263,15 @@ def test_cost_traces_markers_and_sizes(tmp_path):
     plot.cost_versus_time_figure("t", ["A"], many, [[None] * 8], wide)
     assert png_size(wide)[0] == 380 and png_size(wide)[1] > 370
     assert not (tmp_path / "small.png").exists()
+
+
+def test_the_streamlines_field_is_the_model_velocity(synthetic_model):
+    # The figure computes f from the latent map in bulk; it must be the
+    # model's own f (with the latent rate the plain fit learns).
+    assert synthetic_model.latent_rate is not None
+    xs = np.linspace(-0.5, 0.5, 7)
+    ys = np.linspace(-0.4, 0.6, 5)
+    _, fx, fy = plot._model_field(synthetic_model, xs, ys)
+    gx, gy = np.meshgrid(xs, ys)
+    expected = synthetic_model.velocity(np.column_stack([gx.ravel(), gy.ravel()]))
+    np.testing.assert_allclose(np.column_stack([fx.ravel(), fy.ravel()]), expected, rtol=1e-10, atol=1e-12)
