@@ -372,6 +372,16 @@ PYBIND11_MODULE(_core, module) {
                                if (!latent.has_rate()) return py::none();
                                return py::make_tuple(latent.rate_c(), latent.rate_rho());
                              })
+      .def("latent_rate_values",
+           [](const PyModel& m, const InputArray& e) {
+             // s(e) per row of latent offsets e = z - z*, LatentDynamics::Rate itself.
+             const PointSet set = AsPointSet(e, m.Dim(), "e");
+             py::array_t<double> s(set.points.cols());
+             double* out = s.mutable_data();
+             for (Eigen::Index i = 0; i < set.points.cols(); ++i) out[i] = m.model().latent.Rate(set.points.col(i));
+             return s;
+           },
+           py::arg("e"))
       .def("to_json", [](const PyModel& m) { return m.model().ToJson().dump(); })
       .def("velocity", &PyModel::Velocity, py::arg("x"), py::arg("threads") = py::none())
       .def("latent", &PyModel::Latent, py::arg("x"), py::arg("jacobian") = false,

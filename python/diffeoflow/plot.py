@@ -266,10 +266,7 @@ def _model_field(model, xs: np.ndarray, ys: np.ndarray):
     z, J = model._core.latent(points, True, None)
     r = z - model.latent(model.goal)
     phi = np.linalg.norm(r, axis=1).reshape(gx.shape)
-    rhs = -(r @ model.latent_matrix.T)
-    if model.latent_rate is not None:
-        c, rho = model.latent_rate
-        rhs *= (1.0 + c * np.exp(-np.sum(r**2, axis=1) / (2 * rho**2)))[:, None]
+    rhs = -(r @ model.latent_matrix.T) * model._core.latent_rate_values(r)[:, None]
     det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
     scale = np.abs(J).max(axis=(1, 2))
     regular = np.isfinite(det) & (np.abs(det) > 1e-12 * np.maximum(scale, 1.0) ** 2)
