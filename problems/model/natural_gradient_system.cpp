@@ -117,9 +117,9 @@ Eigen::VectorXd LatentDynamics::PathTimes(const Eigen::Ref<const Eigen::VectorXd
   // tau and its sensitivity S = dtau/d(e0, parameters) are integrated
   // together, S by the derivative of each RK4 stage, so that S is exact for
   // the discrete tau.
-  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(A_);
-  const Eigen::MatrixXd& U = eigen.eigenvectors();
-  const Eigen::VectorXd& lambda = eigen.eigenvalues();
+  const Spectrum spectrum = Decompose();
+  const Eigen::MatrixXd& U = spectrum.U;
+  const Eigen::VectorXd& lambda = spectrum.lambda;
   const Eigen::VectorXd w0 = U.transpose() * e0;
   const int S_size = d + P;
   Eigen::VectorXd de(d), d_rate(NumRateParameters());
@@ -134,7 +134,7 @@ Eigen::VectorXd LatentDynamics::PathTimes(const Eigen::Ref<const Eigen::VectorXd
     *ds_dtau = -de.dot(A_ * u);
     ds_dS->head(d).noalias() = U * decay.cwiseProduct(U.transpose() * de);  // exp(-A tau)^T de
     if (P_matrix > 0) {
-      const std::vector<Eigen::MatrixXd> dpropagator = PropagatorDerivatives(tau);
+      const std::vector<Eigen::MatrixXd> dpropagator = PropagatorDerivatives(tau, spectrum);
       for (int k = 0; k < P_matrix; ++k) (*ds_dS)[d + k] = de.dot(dpropagator[k] * e0);
     }
     ds_dS->tail(NumRateParameters()) = d_rate;
@@ -201,13 +201,26 @@ Eigen::MatrixXd LatentDynamics::Propagator(double t) const {
   return eigen.eigenvectors() * decay.asDiagonal() * eigen.eigenvectors().transpose();
 }
 
+LatentDynamics::Spectrum LatentDynamics::Decompose() const {
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(A_);
+  Spectrum spectrum{eigen.eigenvectors(), eigen.eigenvalues(), {}};
+  spectrum.rotated_derivatives.reserve(NumMatrixParameters());
+  for (int k = 0; k < NumMatrixParameters(); ++k) {
+    spectrum.rotated_derivatives.push_back(spectrum.U.transpose() * DerivativeOfA(k) * spectrum.U);
+  }
+  return spectrum;
+}
+
 std::vector<Eigen::MatrixXd> LatentDynamics::PropagatorDerivatives(double t) const {
-  std::vector<Eigen::MatrixXd> derivatives;
-  if (!learnable_) return derivatives;
+  if (!learnable_) return {};
+  return PropagatorDerivatives(t, Decompose());
+}
+
+std::vector<Eigen::MatrixXd> LatentDynamics::PropagatorDerivatives(double t,
+                                                                   const Spectrum& spectrum) const {
   const int d = Dim();
-  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(A_);
-  const Eigen::MatrixXd& U = eigen.eigenvectors();
-  const Eigen::VectorXd& lambda = eigen.eigenvalues();
+  const Eigen::MatrixXd& U = spectrum.U;
+  const Eigen::VectorXd& lambda = spectrum.lambda;
   Eigen::MatrixXd G(d, d);
   for (int i = 0; i < d; ++i) {
     for (int j = 0; j < d; ++j) {
@@ -216,9 +229,9 @@ std::vector<Eigen::MatrixXd> LatentDynamics::PropagatorDerivatives(double t) con
       G(i, j) = -t * std::exp(-t * lambda[i]) * ratio;
     }
   }
-  derivatives.reserve(NumMatrixParameters());
-  for (int k = 0; k < NumMatrixParameters(); ++k) {
-    const Eigen::MatrixXd rotated = U.transpose() * DerivativeOfA(k) * U;
+  std::vector<Eigen::MatrixXd> derivatives;
+  derivatives.reserve(spectrum.rotated_derivatives.size());
+  for (const Eigen::MatrixXd& rotated : spectrum.rotated_derivatives) {
     derivatives.push_back(U * G.cwiseProduct(rotated) * U.transpose());
   }
   return derivatives;

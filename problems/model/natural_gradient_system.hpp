@@ -108,6 +108,15 @@ class LatentDynamics {
   std::vector<Eigen::MatrixXd> PropagatorDerivatives(double t) const;
 
  private:
+  // A = U diag(lambda) U^T with U^T dA/dl_k U for each matrix parameter:
+  // what PropagatorDerivatives needs at every t, computed once per caller.
+  struct Spectrum {
+    Eigen::MatrixXd U;
+    Eigen::VectorXd lambda;
+    std::vector<Eigen::MatrixXd> rotated_derivatives;
+  };
+  Spectrum Decompose() const;
+  std::vector<Eigen::MatrixXd> PropagatorDerivatives(double t, const Spectrum& spectrum) const;
   void UpdateA();
 
   Eigen::MatrixXd L_;
