@@ -11,6 +11,7 @@
 
 #include "integrators/base/errors.hpp"
 #include "problems/data/checked_input.hpp"
+#include "problems/data/start_augmentation.hpp"
 #include "problems/size_limits.hpp"
 
 namespace diffeoflow {
@@ -276,6 +277,12 @@ const std::map<std::string, KeyHandler>& Handlers() {
       {"collocation_box_scale",
        RealKey(DIFFEOFLOW_MEMBER(collocation.box_scale), 0.0, true,
                "collocation box: the data box scaled by this about its centre")},
+      {"start_augmentation",
+       IntKey(DIFFEOFLOW_MEMBER(start_augmentation), 0, kMaxStartAugmentationCopies,
+              "shifted copies of each demo fitted besides it (start offset shed along the way to the goal); 0: none")},
+      {"start_augmentation_scale",
+       RealKey(DIFFEOFLOW_MEMBER(start_augmentation_scale), 0.0, false,
+               "start_augmentation: the shifts' standard deviation per coordinate, as a multiple of the demos' starts'")},
       {"smoothness_weight",
        RealKey(DIFFEOFLOW_MEMBER(collocation.dv_weight), 0.0, false,
                "weight of |DV|^2 at the collocation points (relative to the data)")},

@@ -20,6 +20,7 @@
 #include "problems/fields/mlp_field.hpp"
 #include "problems/fields/rff_field.hpp"
 #include "problems/data/shape_catalog.hpp"
+#include "problems/data/start_augmentation.hpp"
 #include "problems/size_limits.hpp"
 #include "solvers/ridge_solver.hpp"
 #include "solvers/solver.hpp"
@@ -430,6 +431,17 @@ void CheckGridSizes(const FitConfig& config, int d) {
   }
 }
 
+// The demos with config.start_augmentation shifted copies of each; none when 0.
+std::optional<DemonstrationSet> StartAugmented(const FitConfig& config, const DemonstrationSet& demos) {
+  if (config.start_augmentation == 0) return std::nullopt;
+  if (demos.demos.size() < 2) {
+    throw InputError("key 'start_augmentation': the shifts scale with the spread of the demos' starts, "
+                     "which needs at least 2 demonstrations ('" + demos.shape + "' has " +
+                     std::to_string(demos.demos.size()) + ")");
+  }
+  return AugmentStarts(demos, config.start_augmentation, config.start_augmentation_scale, config.seed);
+}
+
 }  // namespace
 
 FitOutcome RunFit(const FitConfig& config, const FitObserver& observer) {
@@ -446,7 +458,10 @@ FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations, cons
   const auto start = std::chrono::steady_clock::now();
   FitOutcome outcome;
   outcome.demonstrations = std::move(demonstrations);
-  const DemonstrationSet& demos = outcome.demonstrations;
+  // What the fit sees: the demos and their shifted copies; what is recorded
+  // and scored: the demos.
+  const std::optional<DemonstrationSet> augmented = StartAugmented(config, outcome.demonstrations);
+  const DemonstrationSet& demos = augmented ? *augmented : outcome.demonstrations;
   const int d = demos.Dim();
 
   Model& model = outcome.model;
@@ -510,8 +525,8 @@ FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations, cons
   model.provenance = {
       {"config", config.ToJson()},
       {"seed", config.seed},
-      {"data_source", demos.source},
-      {"data_sha256", DataSha256(demos)},
+      {"data_source", outcome.demonstrations.source},
+      {"data_sha256", DataSha256(outcome.demonstrations)},
       {"fit_summary", outcome.summary},
       {"fit_seconds", outcome.total_seconds},
   };
@@ -539,7 +554,7 @@ FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations, cons
   }
   model.provenance["stage_seconds"] = outcome.stage_seconds.ToJson();
   if (config.holdout == Holdout::kLeaveOneOut && outcome.summary.IsSolutionUsable()) {
-    outcome.holdout = LeaveOneOut(config, demos, observer);
+    outcome.holdout = LeaveOneOut(config, outcome.demonstrations, observer);
     model.provenance["holdout"] = outcome.holdout;
   }
   RecordRun(&model.provenance);

@@ -104,7 +104,8 @@ TEST(FitConfigTest, EveryKeySetsItsOwnValueAndNoOther) {
       {"loss", "trajectory"}, {"max_steps", "9"}, {"mlp_hidden", "8,6,4"},
       {"rff_frequencies", "seed-document"}, {"ridge_lambda", "0.25"}, {"rtol", "0.001"},
       {"seed", "17"}, {"shape", "Angle"}, {"smoothness_weight", "0.5"},
-      {"solver", "adam"}, {"steps", "5"}, {"steps_rule", "bound"}, {"threads", "1"},
+      {"solver", "adam"}, {"start_augmentation", "3"}, {"start_augmentation_scale", "0.25"},
+      {"steps", "5"}, {"steps_rule", "bound"}, {"threads", "1"},
       {"tikhonov", "0.75"}, {"trajectory_weight", "2"}, {"value_weight", "3"},
       {"warm_start", "none"}, {"width", "12"}};
   const std::map<std::string, std::string> defaults = FitConfig().ToMap();

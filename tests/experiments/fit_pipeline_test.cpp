@@ -15,6 +15,7 @@
 #include <sys/wait.h>
 
 #include "experiments/analysis/evaluation.hpp"
+#include "problems/data/start_augmentation.hpp"
 #include "problems/losses/demonstration_fit_problem.hpp"
 #include "integrators/base/errors.hpp"
 #include "tests/support/small_synthetic_config.hpp"
@@ -253,6 +254,32 @@ TEST(FitPipelineTest, LeaveOneOutScoresEachDemoByTheFitWithoutIt) {
   double sum = 0.0;
   for (const auto& entry : per_demo) sum += entry.at("metrics").at("rmse").get<double>();
   EXPECT_NEAR(outcome.holdout.at("mean").at("rmse").get<double>(), sum / per_demo.size(), 1e-15);
+}
+
+TEST(FitPipelineTest, StartAugmentationFitsTheCopiesAndKeepsTheDemosForScoring) {
+  FitConfig config = SmallSyntheticConfig();
+  config.features = 50;
+  config.iterations = 2;
+  config.certify = false;
+  config.trajectory_weight = 1.0;
+  config.start_augmentation = 2;
+  config.start_augmentation_scale = 0.5;
+  const FitOutcome augmented = RunFit(config);
+  // The same fit as on the copies handed over as demos.
+  FitConfig plain = config;
+  plain.start_augmentation = 0;
+  const DemonstrationSet demos = augmented.demonstrations;
+  const FitOutcome on_copies = RunFit(plain, AugmentStarts(demos, 2, 0.5, config.seed));
+  EXPECT_EQ(augmented.model.field->Parameters(), on_copies.model.field->Parameters());
+  EXPECT_EQ(augmented.model.latent.Parameters(), on_copies.model.latent.Parameters());
+  EXPECT_NE(augmented.model.field->Parameters(), RunFit(plain, demos).model.field->Parameters());
+  // Recorded and scored: the demos, not the copies.
+  EXPECT_EQ(augmented.demonstrations.demos.size(), RunFit(plain).demonstrations.demos.size());
+  EXPECT_EQ(augmented.model.provenance.at("data_sha256"), RunFit(plain).model.provenance.at("data_sha256"));
+
+  DemonstrationSet one = demos;
+  one.demos.resize(1);
+  EXPECT_THROW(RunFit(config, one), InputError);
 }
 
 TEST(FitPipelineTest, CombinedLossAddsTheTrajectoryTermToTheVelocityLoss) {

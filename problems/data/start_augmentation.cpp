@@ -1,0 +1,78 @@
+#include "problems/data/start_augmentation.hpp"
+
+#include <cmath>
+#include <numbers>
+#include <random>
+#include <stdexcept>
+#include <string>
+
+namespace diffeoflow {
+namespace {
+
+// A standard normal by Box-Muller from the top 53 bits (never 0), so that a
+// seed gives the same shifts with any standard library.
+double StandardNormal(std::mt19937_64& rng) {
+  const double u1 = (static_cast<double>(rng() >> 11) + 0.5) * 0x1p-53;
+  const double u2 = (static_cast<double>(rng() >> 11) + 0.5) * 0x1p-53;
+  return std::sqrt(-2.0 * std::log(u1)) * std::cos(2.0 * std::numbers::pi * u2);
+}
+
+// The fraction of the arc length still ahead at each sample.
+Eigen::VectorXd RemainingArcFraction(const Eigen::MatrixXd& x) {
+  const Eigen::Index n = x.cols();
+  Eigen::VectorXd ahead = Eigen::VectorXd::Zero(n);
+  for (Eigen::Index j = n - 2; j >= 0; --j) ahead[j] = ahead[j + 1] + (x.col(j + 1) - x.col(j)).norm();
+  if (!(ahead[0] > 0.0)) return Eigen::VectorXd::Zero(n);  // a demo that does not move
+  return ahead / ahead[0];
+}
+
+Eigen::VectorXd TimeDerivative(const Eigen::VectorXd& w, const Eigen::VectorXd& t) {
+  const Eigen::Index n = w.size();
+  Eigen::VectorXd dw = Eigen::VectorXd::Zero(n);
+  if (n < 2) return dw;
+  dw[0] = (w[1] - w[0]) / (t[1] - t[0]);
+  for (Eigen::Index j = 1; j + 1 < n; ++j) dw[j] = (w[j + 1] - w[j - 1]) / (t[j + 1] - t[j - 1]);
+  return dw;  // the last stays 0: the demo's last velocity is zero
+}
+
+}  // namespace
+
+DemonstrationSet AugmentStarts(const DemonstrationSet& demos, int copies, double scale,
+                               std::uint64_t seed) {
+  if (copies < 0 || copies > kMaxStartAugmentationCopies) {
+    throw std::invalid_argument("AugmentStarts: copies must be in [0, " +
+                                std::to_string(kMaxStartAugmentationCopies) + "]");
+  }
+  if (!(scale >= 0.0) || !std::isfinite(scale)) {
+    throw std::invalid_argument("AugmentStarts: scale must be finite and >= 0");
+  }
+  if (copies == 0) return demos;
+  const int n = static_cast<int>(demos.demos.size());
+  if (n < 2) {
+    throw std::invalid_argument("AugmentStarts: the shifts are scaled by the spread of the demos' starts, which needs at least 2 demonstrations");
+  }
+  const int d = demos.Dim();
+  Eigen::MatrixXd starts(d, n);
+  for (int k = 0; k < n; ++k) starts.col(k) = demos.demos[static_cast<size_t>(k)].x.col(0);
+  const Eigen::VectorXd mean = starts.rowwise().mean();
+  const Eigen::VectorXd sigma = ((starts.colwise() - mean).array().square().rowwise().sum() / n).sqrt();
+
+  DemonstrationSet augmented = demos;
+  augmented.demos.reserve(static_cast<size_t>(n) * (copies + 1));
+  std::mt19937_64 rng(seed);
+  for (const Demonstration& demo : demos.demos) {
+    const Eigen::VectorXd w = RemainingArcFraction(demo.x);
+    const Eigen::VectorXd dw = TimeDerivative(w, demo.t);
+    for (int copy = 0; copy < copies; ++copy) {
+      Eigen::VectorXd delta(d);
+      for (int c = 0; c < d; ++c) delta[c] = scale * sigma[c] * StandardNormal(rng);
+      Demonstration shifted = demo;
+      shifted.x += delta * w.transpose();
+      shifted.x_dot += delta * dw.transpose();
+      augmented.demos.push_back(std::move(shifted));
+    }
+  }
+  return augmented;
+}
+
+}  // namespace diffeoflow
