@@ -48,10 +48,7 @@ def main():
 
 def print_table(args):
     """Reads every shape first, so that bad input prints no half table."""
-    names = args.shapes or [n for n in diffeoflow.lasa.names() if n != "synthetic"]
-    loaded = [(name, diffeoflow.lasa.load(name, args.data_dir)) for name in names]
-    if not args.shapes:
-        loaded = [(name, demos) for name, demos in loaded if not demos.multi_pattern]
+    loaded = [(demos.shape, demos) for demos in diffeoflow.lasa.load_shapes(args.shapes, args.data_dir)]
     rows = []
     for shape, demos in loaded:
         distance, rate = approach_profile(demos.demos, np.asarray(demos.goal))

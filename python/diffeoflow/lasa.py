@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import List, Optional
+from typing import List, Optional, Sequence
 
 import numpy as np
 
@@ -42,3 +42,13 @@ def load(name: str, data_dir: Optional[str] = None) -> DemonstrationSet:
                             multi_pattern=raw["multi_pattern"], dt=raw["dt"], demos=demos,
                             goal=raw["goal"], normalisation_min=raw["normalisation_min"],
                             normalisation_max=raw["normalisation_max"])
+
+
+def load_shapes(shapes: Sequence[str] = (), data_dir: Optional[str] = None) -> List[DemonstrationSet]:
+    """The named shapes, or with none named the 26 single-pattern LASA shapes,
+    each as load() gives it; all are read before any is returned, so a bad
+    name or folder raises before work on them starts."""
+    if shapes:
+        return [load(name, data_dir) for name in shapes]
+    loaded = [load(name, data_dir) for name in names() if name != "synthetic"]
+    return [shape for shape in loaded if not shape.multi_pattern]

@@ -22,6 +22,16 @@ def test_lasa_load_gives_the_preprocessed_demonstrations():
         diffeoflow.lasa.load("Nope", lasa_dir())
 
 
+def test_lasa_load_shapes_gives_the_named_or_the_single_pattern_shapes():
+    named = diffeoflow.lasa.load_shapes(["Sine", "Multi_Models_1"], lasa_dir())
+    assert [shape.shape for shape in named] == ["Sine", "Multi_Models_1"]
+    every = diffeoflow.lasa.load_shapes((), lasa_dir())
+    assert len(every) == 26 and not any(shape.multi_pattern for shape in every)
+    assert "Angle" in [shape.shape for shape in every]
+    with pytest.raises(diffeoflow.InputError, match="Nope"):
+        diffeoflow.lasa.load_shapes(["Angle", "Nope"], lasa_dir())
+
+
 def test_metrics_of_a_shifted_reproduction():
     reference = np.column_stack([np.linspace(1.0, 0.0, 20), np.zeros(20)])
     same = diffeoflow.metrics.demo_metrics(reference, reference, [0.0, 0.0])
