@@ -6,14 +6,15 @@
 #include <stdexcept>
 #include <string>
 
+#include "problems/random_draws.hpp"
+
 namespace diffeoflow {
 namespace {
 
-// A standard normal by Box-Muller from the top 53 bits (never 0), so that a
-// seed gives the same shifts with any standard library.
+// A standard normal by Box-Muller.
 double StandardNormal(std::mt19937_64& rng) {
-  const double u1 = (static_cast<double>(rng() >> 11) + 0.5) * 0x1p-53;
-  const double u2 = (static_cast<double>(rng() >> 11) + 0.5) * 0x1p-53;
+  const double u1 = OpenUniform(rng);
+  const double u2 = OpenUniform(rng);
   return std::sqrt(-2.0 * std::log(u1)) * std::cos(2.0 * std::numbers::pi * u2);
 }
 

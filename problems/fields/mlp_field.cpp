@@ -10,6 +10,7 @@
 #include <string>
 
 #include "integrators/base/errors.hpp"
+#include "problems/random_draws.hpp"
 #include "problems/size_limits.hpp"
 
 namespace diffeoflow {
@@ -102,8 +103,7 @@ MlpField::MlpField(std::vector<int> layers, std::uint64_t seed)
     const double bound = 1.0 / std::sqrt(static_cast<double>(layers_[l - 1]));
     const int count = layers_[l] * (layers_[l - 1] + 1);
     for (int k = 0; k < count; ++k) {
-      const double u01 = (static_cast<double>(rng() >> 11) + 0.5) * 0x1p-53;
-      theta_[offsets_[l - 1] + k] = bound * (2.0 * u01 - 1.0);
+      theta_[offsets_[l - 1] + k] = bound * (2.0 * OpenUniform(rng) - 1.0);
     }
   }
 }

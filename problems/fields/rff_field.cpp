@@ -12,6 +12,7 @@
 #include "integrators/base/errors.hpp"
 #include "problems/fields/fast_sincos.hpp"
 #include "problems/fields/feature_contraction.hpp"
+#include "problems/random_draws.hpp"
 
 namespace diffeoflow {
 namespace {
@@ -25,11 +26,6 @@ class RffWorkspace final : public LinearField::FeatureWorkspace {
   Eigen::VectorXd sin_u;
   Eigen::VectorXd cos_u;
 };
-
-// U in (0, 1) from the top 53 bits: never 0, so log(U) is finite.
-double OpenUniform(std::mt19937_64& rng) {
-  return (static_cast<double>(rng() >> 11) + 0.5) * 0x1p-53;
-}
 
 // u = alpha s + beta, column by column: contiguous axpys that vectorise
 // (AVX2 clone where available; elementwise, so both clones agree exactly).
