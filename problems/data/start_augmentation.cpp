@@ -11,6 +11,9 @@
 namespace diffeoflow {
 namespace {
 
+// Mixed into the seed (the bytes of "STARTAUG").
+constexpr std::uint64_t kShiftStream = 0x5354415254415547ULL;
+
 // A standard normal by Box-Muller.
 double StandardNormal(std::mt19937_64& rng) {
   const double u1 = OpenUniform(rng);
@@ -60,7 +63,9 @@ DemonstrationSet AugmentStarts(const DemonstrationSet& demos, int copies, double
 
   DemonstrationSet augmented = demos;
   augmented.demos.reserve(static_cast<size_t>(n) * (copies + 1));
-  std::mt19937_64 rng(seed);
+  // A stream of its own: seeded with the fit's seed alone, the shifts would
+  // be the first draws of the RFF frequencies, scaled.
+  std::mt19937_64 rng(seed ^ kShiftStream);
   for (const Demonstration& demo : demos.demos) {
     const Eigen::VectorXd w = RemainingArcFraction(demo.x);
     const Eigen::VectorXd dw = TimeDerivative(w, demo.t);

@@ -8,6 +8,8 @@
 #include <numbers>
 #include <stdexcept>
 
+#include "problems/fields/rff_field.hpp"
+
 namespace diffeoflow {
 namespace {
 
@@ -121,6 +123,21 @@ TEST(StartAugmentationTest, ShiftsAreSeededAndScaleWithTheStartsSpread) {
   }
   const double sigma = std::sqrt((0.15 * 0.15 + 0.0 + 0.15 * 0.15) / 3.0);
   EXPECT_NEAR(std::sqrt(sum2 / count - (sum / count) * (sum / count)), sigma, 0.35 * sigma);
+}
+
+TEST(StartAugmentationTest, ShiftsAreNotTheFieldsFeatureDraws) {
+  // The RFF frequencies with the same seed come from the same generator and
+  // Box-Muller: seeded alike, the first shift in units of the starts' spread
+  // would be the first frequency in units of its own spread.
+  const DemonstrationSet demos = CurvedDemos();
+  for (const std::uint64_t seed : {1u, 5u, 17u}) {
+    const DemonstrationSet augmented = AugmentStarts(demos, 1, 1.0, seed);
+    const double shift = augmented.demos[demos.demos.size()].x(0, 0) - demos.demos[0].x(0, 0);
+    const double spread = std::sqrt(2.0 * 0.15 * 0.15 / 3.0);
+    const double l = 1.0;
+    const RffField field(2, 4, l, seed);
+    EXPECT_GT(std::abs(shift / spread - field.Alpha()(0, 0) / std::sqrt(2.0 * l)), 1e-3) << seed;
+  }
 }
 
 TEST(StartAugmentationTest, BadArgumentsAreRefused) {
