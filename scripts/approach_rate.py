@@ -48,12 +48,12 @@ def main():
 
 def print_table(args):
     """Reads every shape first, so that bad input prints no half table."""
-    loaded = [(demos.shape, demos) for demos in diffeoflow.lasa.load_shapes(args.shapes, args.data_dir)]
+    loaded = diffeoflow.lasa.load_shapes(args.shapes, args.data_dir)
     rows = []
-    for shape, demos in loaded:
+    for demos in loaded:
         distance, rate = approach_profile(demos.demos, np.asarray(demos.goal))
         duration = np.mean([demo.t[-1] for demo in demos.demos])
-        rows.append([shape, f"{duration:.2f}"] + [f"{v:.3f}" for v in distance]
+        rows.append([demos.shape, f"{duration:.2f}"] + [f"{v:.3f}" for v in distance]
                     + [f"{v:.1f}" for v in rate])
     percents = [f"{round(100 * f)}%" for f in FRACTIONS]
     header = ["shape", "demo duration"] + [f"distance at {p}" for p in percents] \

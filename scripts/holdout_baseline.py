@@ -58,8 +58,8 @@ def main():
 
 def print_table(args):
     """Reads every shape first, so that bad input prints no half table."""
-    loaded = [(demos.shape, demos) for demos in diffeoflow.lasa.load_shapes(args.shapes, args.data_dir)]
-    rows = [[shape] + shape_row(demos.demos, np.asarray(demos.goal)) for shape, demos in loaded]
+    loaded = diffeoflow.lasa.load_shapes(args.shapes, args.data_dir)
+    rows = [[demos.shape] + shape_row(demos.demos, np.asarray(demos.goal)) for demos in loaded]
     header = ["shape", "RMSE", "DTW/len"]
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
