@@ -91,7 +91,10 @@ double LatentDynamics::Rate(const Eigen::Ref<const Eigen::VectorXd>& e, Eigen::V
 }
 
 double LatentDynamics::MaxTimeStep() const {
-  const double lambda_max = Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(A_).eigenvalues().maxCoeff();
+  return MaxTimeStep(Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(A_).eigenvalues().maxCoeff());
+}
+
+double LatentDynamics::MaxTimeStep(double lambda_max) const {
   return 0.25 / ((1.0 + (has_rate_ ? rate_c() : 0.0)) * lambda_max);
 }
 
@@ -117,7 +120,7 @@ Eigen::VectorXd LatentDynamics::PathTimes(const Eigen::Ref<const Eigen::VectorXd
   // tau and its sensitivity S = dtau/d(e0, parameters) are integrated
   // together, S by the derivative of each RK4 stage, so that S is exact for
   // the discrete tau.
-  const Spectrum spectrum = Decompose();
+  const Spectrum spectrum = Decompose(sensitivities);
   const Eigen::MatrixXd& U = spectrum.U;
   const Eigen::VectorXd& lambda = spectrum.lambda;
   const Eigen::VectorXd w0 = U.transpose() * e0;
@@ -145,7 +148,7 @@ Eigen::VectorXd LatentDynamics::PathTimes(const Eigen::Ref<const Eigen::VectorXd
   Eigen::VectorXd S = Eigen::VectorXd::Zero(S_size);
   Eigen::VectorXd k_S[4], stage_S(S_size), partial(S_size);
   for (Eigen::VectorXd& k : k_S) k.resize(S_size);
-  const double max_step = MaxTimeStep();
+  const double max_step = MaxTimeStep(lambda.maxCoeff());
   if (!(t[n - 1] / max_step <= static_cast<double>(kMaxPathSteps))) {
     std::ostringstream message;
     message << "the latent rate's path times need more than " << kMaxPathSteps
@@ -201,9 +204,10 @@ Eigen::MatrixXd LatentDynamics::Propagator(double t) const {
   return eigen.eigenvectors() * decay.asDiagonal() * eigen.eigenvectors().transpose();
 }
 
-LatentDynamics::Spectrum LatentDynamics::Decompose() const {
+LatentDynamics::Spectrum LatentDynamics::Decompose(bool with_derivatives) const {
   const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(A_);
   Spectrum spectrum{eigen.eigenvectors(), eigen.eigenvalues(), {}};
+  if (!with_derivatives) return spectrum;
   spectrum.rotated_derivatives.reserve(NumMatrixParameters());
   for (int k = 0; k < NumMatrixParameters(); ++k) {
     spectrum.rotated_derivatives.push_back(spectrum.U.transpose() * DerivativeOfA(k) * spectrum.U);
@@ -213,7 +217,7 @@ LatentDynamics::Spectrum LatentDynamics::Decompose() const {
 
 std::vector<Eigen::MatrixXd> LatentDynamics::PropagatorDerivatives(double t) const {
   if (!learnable_) return {};
-  return PropagatorDerivatives(t, Decompose());
+  return PropagatorDerivatives(t, Decompose(true));
 }
 
 std::vector<Eigen::MatrixXd> LatentDynamics::PropagatorDerivatives(double t,

@@ -108,14 +108,16 @@ class LatentDynamics {
   std::vector<Eigen::MatrixXd> PropagatorDerivatives(double t) const;
 
  private:
-  // A = U diag(lambda) U^T with U^T dA/dl_k U for each matrix parameter:
-  // what PropagatorDerivatives needs at every t, computed once per caller.
+  // A = U diag(lambda) U^T with, when asked for, U^T dA/dl_k U for each
+  // matrix parameter: what PropagatorDerivatives needs at every t, computed
+  // once per caller.
   struct Spectrum {
     Eigen::MatrixXd U;
     Eigen::VectorXd lambda;
     std::vector<Eigen::MatrixXd> rotated_derivatives;
   };
-  Spectrum Decompose() const;
+  Spectrum Decompose(bool with_derivatives) const;
+  double MaxTimeStep(double lambda_max) const;
   std::vector<Eigen::MatrixXd> PropagatorDerivatives(double t, const Spectrum& spectrum) const;
   void UpdateA();
 
