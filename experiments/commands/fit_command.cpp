@@ -81,6 +81,7 @@ void RunFitCommand(const FitCommandState& state, CLI::App& command) {
     throw NumericalError("the solver failed (" + outcome.summary.message + "); no model written");
   }
   if (!outcome.steps_rule_message.empty()) std::cout << "steps rule: " << outcome.steps_rule_message << "\n";
+  if (!outcome.latent_rate_message.empty()) std::cout << "latent rate: " << outcome.latent_rate_message << "\n";
   if (outcome.certificate) {
     std::cout << FormatCertificateReport(*outcome.certificate);
     if (outcome.certificate->verdict == Verdict::kViolated && !state.allow_unstable) {

@@ -131,6 +131,10 @@ SolverSummary SolveFromCurrent(const FitConfig& config, const DemonstrationSet& 
   if (stopped) throw FitStopped("the fit was stopped by the caller");
   model->field->SetParameters(theta.head(problem.NumFieldParameters()));
   model->latent.SetParameters(theta.tail(model->latent.NumParameters()));
+  // The model without the rate is then the same system, and the one a model
+  // file (and so the certificate's copy of the model) can hold once c has
+  // underflowed to 0; later solves start from it.
+  if (model->latent.RateIsInert()) model->latent.DisableRate();
   return summary;
 }
 
@@ -280,7 +284,7 @@ void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOu
     added.rightCols(rollout_ends.cols()) = rollout_ends;
     entry["added"] = n_grid + rollout_ends.cols();
     const Eigen::VectorXd field_before = model.field->Parameters();
-    const Eigen::VectorXd latent_before = model.latent.Parameters();
+    const LatentDynamics latent_before = model.latent;  // the refit may drop an inert rate
     const SolverSummary summary_before = outcome->summary;
     outcome->summary = SolveFromCurrent(config, demos, added, &model, observer);
     outcome->stage_seconds.AddSolve(outcome->summary);
@@ -300,7 +304,7 @@ void RefineBarrier(const FitConfig& config, const DemonstrationSet& demos, FitOu
                      std::to_string(current.Failures()) + "; the round's parameters were discarded"
                : "the refit failed: " + outcome->summary.BriefReport();
       model.field->SetParameters(field_before);
-      model.latent.SetParameters(latent_before);
+      model.latent = latent_before;
       outcome->summary = summary_before;
       added.conservativeResize(d, old_count);
       log.push_back(entry);
@@ -515,6 +519,10 @@ FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations, cons
     ApplyStepsRule(config, demos, &outcome, observer);
     outcome.certificate.reset();  // of the model before the rule
   }
+  if (config.LatentRate() == LatentRateKind::kLearned && !model.latent.has_rate()) {
+    outcome.latent_rate_message =
+        "the fit drove the rate's c so low that 1 + c = 1 (s = 1 everywhere); the model has no rate";
+  }
   if (model.latent.has_rate() && !(model.latent.rate_c() <= LatentDynamics::kMaxRateC)) {
     // Only the trajectory loss's path times bound c during the fit.
     throw NumericalError("the fitted latent rate has c = " + std::to_string(model.latent.rate_c()) +
@@ -534,6 +542,7 @@ FitOutcome RunFit(const FitConfig& config, DemonstrationSet demonstrations, cons
   if (!outcome.barrier_refinement_log.is_null()) {
     model.provenance["barrier_refinement"] = outcome.barrier_refinement_log;
   }
+  if (!outcome.latent_rate_message.empty()) model.provenance["latent_rate_dropped"] = outcome.latent_rate_message;
   if (config.steps_rule == StepsRule::kBound) {
     model.provenance["steps_rule"] = {{"message", outcome.steps_rule_message},
                                       {"log", outcome.steps_rule_log}};

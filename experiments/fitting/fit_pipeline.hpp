@@ -71,6 +71,9 @@ struct FitOutcome {
   // certified K per round.
   std::string steps_rule_message;
   nlohmann::json steps_rule_log;
+  // latent_rate = learned: non-empty when a solve drove the rate's c so low
+  // that s = 1 everywhere and the model went on without the rate.
+  std::string latent_rate_message;
   // Barrier refinement (barrier_rounds): the points it added to the
   // barrier (d x n), and per round the check grid's points below det_floor,
   // its min det J, the certificate's failed rollouts and verdict, and the

@@ -41,6 +41,12 @@ void LatentDynamics::EnableRate(double c, double rho) {
   log_rho_ = std::log(rho);
 }
 
+void LatentDynamics::DisableRate() {
+  has_rate_ = false;
+  log_c_ = 0.0;
+  log_rho_ = 0.0;
+}
+
 Eigen::VectorXd LatentDynamics::Parameters() const {
   Eigen::VectorXd parameters(NumParameters());
   int k = 0;

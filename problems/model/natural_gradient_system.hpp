@@ -67,6 +67,12 @@ class LatentDynamics {
   // Adds the learned rate s(e) with 0 < c <= kMaxRateC and rho > 0 (finite).
   void EnableRate(double c, double rho);
   bool has_rate() const { return has_rate_; }
+  // True when the rate is on but c is so small that 1 + c rounds to 1, so
+  // s(e) = 1 at every e: a fit can drive log c that far (exp(log c) may even
+  // underflow to 0, which no model file may hold).
+  bool RateIsInert() const { return has_rate_ && 1.0 + rate_c() == 1.0; }
+  // Removes the rate (and its two parameters): zdot = -A e again.
+  void DisableRate();
   double rate_c() const { return std::exp(log_c_); }
   double rate_rho() const { return std::exp(log_rho_); }
   // d(d+1)/2 when learnable, else 0: the first parameters, L's entries.

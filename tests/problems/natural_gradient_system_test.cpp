@@ -218,6 +218,32 @@ TEST(LatentDynamicsTest, PropagatorDerivativesMatchCentralDifferences) {
       LatentDynamics(Eigen::MatrixXd::Identity(1, 1), 1e-3), 1.1);
 }
 
+// A fit can drive log c below where 1 + c rounds to 1 (or exp(log c) to 0):
+// the rate is inert there and can be removed, and only there.
+TEST(LatentDynamicsTest, RateIsInertOnlyWhereOnePlusCRoundsToOne) {
+  LatentDynamics latent(Eigen::MatrixXd::Identity(2, 2), 1e-3);
+  EXPECT_FALSE(latent.RateIsInert());  // no rate
+  latent.EnableRate(1.0, 0.2);
+  Eigen::VectorXd parameters = latent.Parameters();
+  const int log_c = latent.NumMatrixParameters();
+  for (const double value : {std::log(1e-15), -40.0, -800.0, std::nan("")}) {
+    parameters[log_c] = value;
+    latent.SetParameters(parameters);
+    EXPECT_EQ(latent.RateIsInert(), value <= -40.0) << "log c = " << value;
+  }
+  parameters[log_c] = -800.0;  // c underflows to 0
+  latent.SetParameters(parameters);
+  const Eigen::VectorXd e0 = Eigen::Vector2d(0.3, 0.1);
+  const Eigen::VectorXd t = Eigen::Vector3d(0.0, 0.5, 1.5);
+  EXPECT_EQ(latent.Rate(Eigen::Vector2d::Zero()), 1.0);
+  latent.DisableRate();
+  EXPECT_FALSE(latent.has_rate());
+  EXPECT_FALSE(latent.RateIsInert());
+  EXPECT_EQ(latent.NumParameters(), latent.NumMatrixParameters());
+  EXPECT_EQ(latent.Parameters(), parameters.head(log_c));
+  EXPECT_EQ(latent.PathTimes(e0, t), t);
+}
+
 TEST(LatentDynamicsTest, RateAndItsDerivativesMatchCentralDifferences) {
   LatentDynamics latent(3);
   EXPECT_EQ(latent.Rate(Eigen::Vector3d(0.1, 0.2, 0.3)), 1.0);  // no rate: s = 1
