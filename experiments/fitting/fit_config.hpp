@@ -120,9 +120,11 @@ struct FitConfig {
   // Shifted copies of each demonstration the fit sees besides the demos
   // (problems/data/start_augmentation.hpp), with shifts of
   // start_augmentation_scale times the spread of the demos' starts, seeded
-  // by seed; 0: none. Evaluation and leave-one-out score the demos only.
+  // by seed, each keeping every start_augmentation_stride-th sample; 0:
+  // none. Evaluation and leave-one-out score the demos only.
   int start_augmentation = 0;
   double start_augmentation_scale = 1.0;
+  int start_augmentation_stride = 1;
   // Weight of |theta|^2 / 2; unset, the field's default (Tikhonov()).
   std::optional<double> tikhonov;
   // Off-data regularisation on the enlarged box (problems/losses/collocation.hpp):

@@ -443,7 +443,8 @@ std::optional<DemonstrationSet> StartAugmented(const FitConfig& config, const De
                      "which needs at least 2 demonstrations ('" + demos.shape + "' has " +
                      std::to_string(demos.demos.size()) + ")");
   }
-  return AugmentStarts(demos, config.start_augmentation, config.start_augmentation_scale, config.seed);
+  return AugmentStarts(demos, config.start_augmentation, config.start_augmentation_scale,
+                       config.start_augmentation_stride, config.seed);
 }
 
 }  // namespace

@@ -1,5 +1,6 @@
 #include "problems/data/start_augmentation.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 #include <random>
@@ -39,9 +40,27 @@ Eigen::VectorXd TimeDerivative(const Eigen::VectorXd& w, const Eigen::VectorXd& 
   return dw;  // the last stays 0: the demo's last velocity is zero
 }
 
+// Samples 0, stride, 2 stride, ... and the last.
+Demonstration EveryNthSample(const Demonstration& demo, int stride) {
+  if (stride == 1) return demo;
+  const Eigen::Index n = demo.t.size();
+  const Eigen::Index kept = (n - 1) / stride + 1 + ((n - 1) % stride != 0 ? 1 : 0);
+  Demonstration thinned;
+  thinned.t.resize(kept);
+  thinned.x.resize(demo.x.rows(), kept);
+  thinned.x_dot.resize(demo.x_dot.rows(), kept);
+  for (Eigen::Index k = 0; k < kept; ++k) {
+    const Eigen::Index j = std::min<Eigen::Index>(k * stride, n - 1);
+    thinned.t[k] = demo.t[j];
+    thinned.x.col(k) = demo.x.col(j);
+    thinned.x_dot.col(k) = demo.x_dot.col(j);
+  }
+  return thinned;
+}
+
 }  // namespace
 
-DemonstrationSet AugmentStarts(const DemonstrationSet& demos, int copies, double scale,
+DemonstrationSet AugmentStarts(const DemonstrationSet& demos, int copies, double scale, int stride,
                                std::uint64_t seed) {
   if (copies < 0 || copies > kMaxStartAugmentationCopies) {
     throw std::invalid_argument("AugmentStarts: copies must be in [0, " +
@@ -49,6 +68,10 @@ DemonstrationSet AugmentStarts(const DemonstrationSet& demos, int copies, double
   }
   if (!(scale >= 0.0) || !std::isfinite(scale)) {
     throw std::invalid_argument("AugmentStarts: scale must be finite and >= 0");
+  }
+  if (stride < 1 || stride > kMaxStartAugmentationStride) {
+    throw std::invalid_argument("AugmentStarts: stride must be in [1, " +
+                                std::to_string(kMaxStartAugmentationStride) + "]");
   }
   if (copies == 0) return demos;
   const int n = static_cast<int>(demos.demos.size());
@@ -75,7 +98,7 @@ DemonstrationSet AugmentStarts(const DemonstrationSet& demos, int copies, double
       Demonstration shifted = demo;
       shifted.x += delta * w.transpose();
       shifted.x_dot += delta * dw.transpose();
-      augmented.demos.push_back(std::move(shifted));
+      augmented.demos.push_back(EveryNthSample(shifted, stride));
     }
   }
   return augmented;

@@ -12,7 +12,9 @@
 // starts differ, whose offset the motion sheds as it progresses and which
 // arrives at the goal. Its velocities are the demo's plus delta dw/dt, dw/dt
 // by central differences of w (one-sided at the first sample; the last
-// velocity stays zero, like the demo's).
+// velocity stays zero, like the demo's). A copy may keep only every
+// stride-th sample (and its last, at the goal): every data term sums over
+// samples, so such a copy weighs, and costs, about 1/stride of its demo.
 #include <cstdint>
 
 #include "problems/data/demonstrations.hpp"
@@ -23,11 +25,15 @@ namespace diffeoflow {
 // every data term of the fit).
 inline constexpr int kMaxStartAugmentationCopies = 16;
 
+inline constexpr int kMaxStartAugmentationStride = 1000;
+
 // demos followed by `copies` shifted copies of each (demo 0's copies first),
-// seeded. copies = 0 returns demos unchanged; std::invalid_argument for
-// copies outside [0, kMaxStartAugmentationCopies], scale < 0 or not finite,
-// and fewer than two demonstrations when copies > 0 (sigma is then 0).
-DemonstrationSet AugmentStarts(const DemonstrationSet& demos, int copies, double scale,
+// each with every stride-th sample of its demo and the last, seeded.
+// copies = 0 returns demos unchanged; std::invalid_argument for copies
+// outside [0, kMaxStartAugmentationCopies], scale < 0 or not finite, stride
+// outside [1, kMaxStartAugmentationStride], and fewer than two demonstrations
+// when copies > 0 (sigma is then 0).
+DemonstrationSet AugmentStarts(const DemonstrationSet& demos, int copies, double scale, int stride,
                                std::uint64_t seed);
 
 }  // namespace diffeoflow

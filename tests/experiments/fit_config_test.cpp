@@ -105,6 +105,7 @@ TEST(FitConfigTest, EveryKeySetsItsOwnValueAndNoOther) {
       {"rff_frequencies", "seed-document"}, {"ridge_lambda", "0.25"}, {"rtol", "0.001"},
       {"seed", "17"}, {"shape", "Angle"}, {"smoothness_weight", "0.5"},
       {"solver", "adam"}, {"start_augmentation", "3"}, {"start_augmentation_scale", "0.25"},
+      {"start_augmentation_stride", "4"},
       {"steps", "5"}, {"steps_rule", "bound"}, {"threads", "1"},
       {"tikhonov", "0.75"}, {"trajectory_weight", "2"}, {"value_weight", "3"},
       {"warm_start", "none"}, {"width", "12"}};

@@ -269,7 +269,7 @@ TEST(FitPipelineTest, StartAugmentationFitsTheCopiesAndKeepsTheDemosForScoring) 
   FitConfig plain = config;
   plain.start_augmentation = 0;
   const DemonstrationSet demos = augmented.demonstrations;
-  const FitOutcome on_copies = RunFit(plain, AugmentStarts(demos, 2, 0.5, config.seed));
+  const FitOutcome on_copies = RunFit(plain, AugmentStarts(demos, 2, 0.5, 1, config.seed));
   EXPECT_EQ(augmented.model.field->Parameters(), on_copies.model.field->Parameters());
   EXPECT_EQ(augmented.model.latent.Parameters(), on_copies.model.latent.Parameters());
   EXPECT_NE(augmented.model.field->Parameters(), RunFit(plain, demos).model.field->Parameters());

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <numbers>
 #include <stdexcept>
+#include <vector>
 
 #include "problems/fields/rff_field.hpp"
 
@@ -39,7 +40,7 @@ DemonstrationSet CurvedDemos() {
 
 TEST(StartAugmentationTest, NoCopiesLeavesTheDemos) {
   const DemonstrationSet demos = CurvedDemos();
-  const DemonstrationSet same = AugmentStarts(demos, 0, 1.0, 7);
+  const DemonstrationSet same = AugmentStarts(demos, 0, 1.0, 1, 7);
   ASSERT_EQ(same.demos.size(), demos.demos.size());
   for (size_t k = 0; k < demos.demos.size(); ++k) EXPECT_EQ(same.demos[k].x, demos.demos[k].x);
 }
@@ -47,7 +48,7 @@ TEST(StartAugmentationTest, NoCopiesLeavesTheDemos) {
 TEST(StartAugmentationTest, EachCopyShedsAConstantShiftAlongItsArcAndEndsAtTheGoal) {
   const DemonstrationSet demos = CurvedDemos();
   const int copies = 3;
-  const DemonstrationSet augmented = AugmentStarts(demos, copies, 1.0, 7);
+  const DemonstrationSet augmented = AugmentStarts(demos, copies, 1.0, 1, 7);
   const size_t n = demos.demos.size();
   ASSERT_EQ(augmented.demos.size(), n * (copies + 1));
   for (size_t k = 0; k < n; ++k) EXPECT_EQ(augmented.demos[k].x, demos.demos[k].x);
@@ -79,7 +80,7 @@ TEST(StartAugmentationTest, ACopysVelocitiesAddTheTimeDerivativeOfItsShift) {
   // first sample, zero at the last): the same differences of the position
   // offset, to rounding (1e-12 relative to the largest added velocity).
   const DemonstrationSet demos = CurvedDemos();
-  const DemonstrationSet augmented = AugmentStarts(demos, 2, 1.5, 3);
+  const DemonstrationSet augmented = AugmentStarts(demos, 2, 1.5, 1, 3);
   const size_t n = demos.demos.size();
   for (size_t c = n; c < augmented.demos.size(); ++c) {
     const Demonstration& demo = demos.demos[(c - n) / 2];
@@ -101,7 +102,7 @@ TEST(StartAugmentationTest, ACopysVelocitiesAddTheTimeDerivativeOfItsShift) {
 TEST(StartAugmentationTest, ShiftsAreSeededAndScaleWithTheStartsSpread) {
   const DemonstrationSet demos = CurvedDemos();
   const auto first_shift = [&](double scale, std::uint64_t seed) {
-    const DemonstrationSet augmented = AugmentStarts(demos, 1, scale, seed);
+    const DemonstrationSet augmented = AugmentStarts(demos, 1, scale, 1, seed);
     return Eigen::VectorXd(augmented.demos[demos.demos.size()].x.col(0) - demos.demos[0].x.col(0));
   };
   EXPECT_EQ(first_shift(1.0, 5), first_shift(1.0, 5));
@@ -111,7 +112,7 @@ TEST(StartAugmentationTest, ShiftsAreSeededAndScaleWithTheStartsSpread) {
   // Many copies: the shifts' spread in x is that of the starts (their
   // population standard deviation), to within 35%: 48 draws estimate it to
   // about 10%.
-  const DemonstrationSet many = AugmentStarts(demos, kMaxStartAugmentationCopies, 1.0, 11);
+  const DemonstrationSet many = AugmentStarts(demos, kMaxStartAugmentationCopies, 1.0, 1, 11);
   double sum = 0.0, sum2 = 0.0;
   int count = 0;
   for (size_t c = demos.demos.size(); c < many.demos.size(); ++c) {
@@ -131,7 +132,7 @@ TEST(StartAugmentationTest, ShiftsAreNotTheFieldsFeatureDraws) {
   // would be the first frequency in units of its own spread.
   const DemonstrationSet demos = CurvedDemos();
   for (const std::uint64_t seed : {1u, 5u, 17u}) {
-    const DemonstrationSet augmented = AugmentStarts(demos, 1, 1.0, seed);
+    const DemonstrationSet augmented = AugmentStarts(demos, 1, 1.0, 1, seed);
     const double shift = augmented.demos[demos.demos.size()].x(0, 0) - demos.demos[0].x(0, 0);
     const double spread = std::sqrt(2.0 * 0.15 * 0.15 / 3.0);
     const double l = 1.0;
@@ -140,15 +141,47 @@ TEST(StartAugmentationTest, ShiftsAreNotTheFieldsFeatureDraws) {
   }
 }
 
+// A thinned copy is the full copy's samples 0, stride, 2 stride, ... and the
+// last (41 samples: stride 8 keeps 0..40 in steps of 8, which includes the
+// last; stride 6 keeps 0..36 and adds 40); the demos stay whole.
+TEST(StartAugmentationTest, AStrideKeepsEveryNthSampleOfTheCopyAndItsLast) {
+  const DemonstrationSet demos = CurvedDemos();
+  const size_t n = demos.demos.size();
+  const DemonstrationSet full = AugmentStarts(demos, 2, 1.0, 1, 5);
+  for (const int stride : {6, 8, 40, 1000}) {
+    const DemonstrationSet thinned = AugmentStarts(demos, 2, 1.0, stride, 5);
+    ASSERT_EQ(thinned.demos.size(), full.demos.size());
+    for (size_t k = 0; k < n; ++k) EXPECT_EQ(thinned.demos[k].x, demos.demos[k].x);
+    for (size_t k = n; k < full.demos.size(); ++k) {
+      const Demonstration& whole = full.demos[k];
+      const Demonstration& copy = thinned.demos[k];
+      const Eigen::Index last = whole.t.size() - 1;
+      std::vector<Eigen::Index> expected;
+      for (Eigen::Index j = 0; j <= last; j += stride) expected.push_back(j);
+      if (expected.back() != last) expected.push_back(last);
+      ASSERT_EQ(copy.t.size(), static_cast<Eigen::Index>(expected.size())) << "stride " << stride;
+      for (size_t i = 0; i < expected.size(); ++i) {
+        const Eigen::Index j = expected[i];
+        EXPECT_EQ(copy.t[static_cast<Eigen::Index>(i)], whole.t[j]);
+        EXPECT_EQ(copy.x.col(static_cast<Eigen::Index>(i)), whole.x.col(j));
+        EXPECT_EQ(copy.x_dot.col(static_cast<Eigen::Index>(i)), whole.x_dot.col(j));
+      }
+      EXPECT_EQ(copy.x_dot.col(copy.x_dot.cols() - 1), Eigen::Vector2d::Zero());
+    }
+  }
+}
+
 TEST(StartAugmentationTest, BadArgumentsAreRefused) {
   const DemonstrationSet demos = CurvedDemos();
-  EXPECT_THROW(AugmentStarts(demos, -1, 1.0, 1), std::invalid_argument);
-  EXPECT_THROW(AugmentStarts(demos, kMaxStartAugmentationCopies + 1, 1.0, 1), std::invalid_argument);
-  EXPECT_THROW(AugmentStarts(demos, 1, -0.1, 1), std::invalid_argument);
-  EXPECT_THROW(AugmentStarts(demos, 1, std::nan(""), 1), std::invalid_argument);
+  EXPECT_THROW(AugmentStarts(demos, -1, 1.0, 1, 1), std::invalid_argument);
+  EXPECT_THROW(AugmentStarts(demos, kMaxStartAugmentationCopies + 1, 1.0, 1, 1), std::invalid_argument);
+  EXPECT_THROW(AugmentStarts(demos, 1, -0.1, 1, 1), std::invalid_argument);
+  EXPECT_THROW(AugmentStarts(demos, 1, std::nan(""), 1, 1), std::invalid_argument);
+  EXPECT_THROW(AugmentStarts(demos, 1, 1.0, 0, 1), std::invalid_argument);
+  EXPECT_THROW(AugmentStarts(demos, 1, 1.0, kMaxStartAugmentationStride + 1, 1), std::invalid_argument);
   DemonstrationSet one = demos;
   one.demos.resize(1);
-  EXPECT_THROW(AugmentStarts(one, 1, 1.0, 1), std::invalid_argument);
+  EXPECT_THROW(AugmentStarts(one, 1, 1.0, 1, 1), std::invalid_argument);
 }
 
 }  // namespace
