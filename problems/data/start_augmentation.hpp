@@ -25,6 +25,7 @@ namespace diffeoflow {
 // every data term of the fit).
 inline constexpr int kMaxStartAugmentationCopies = 16;
 
+// Up to this stride (a copy always keeps its first and last samples).
 inline constexpr int kMaxStartAugmentationStride = 1000;
 
 // demos followed by `copies` shifted copies of each (demo 0's copies first),
